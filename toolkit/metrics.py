@@ -1,0 +1,48 @@
+"""The paper's metrics, on a recorded :class:`~toolkit.sim.Trajectory`.
+
+- control error: time average of ``|y(t) - r(t)|`` (Euclidean norm over outputs),
+  paper Eq. 15, over the window given;
+- control effort: RMS of ``|v|`` and the peak ``max_t max_j |v_j|``;
+- plant inversion error: see :meth:`toolkit.rc.RidgeAccumulator.nrmse`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def _finite(value: float) -> float | None:
+    value = float(value)
+    return value if np.isfinite(value) else None
+
+
+def control_error(traj) -> float | None:
+    """Time-averaged ``|y - r|`` over the records of ``traj`` (None if empty or not finite)."""
+    if len(traj.t) == 0:
+        return None
+    return _finite(np.mean(np.linalg.norm(traj.y - traj.r, axis=1)))
+
+
+def control_rmse(traj) -> float | None:
+    """Root-mean-square of ``|y - r|`` over the records."""
+    if len(traj.t) == 0:
+        return None
+    return _finite(np.sqrt(np.mean(np.sum((traj.y - traj.r) ** 2, axis=1))))
+
+
+def control_effort(traj) -> tuple[float | None, float | None]:
+    """``(rms |v|, max |v_j|)`` over the records."""
+    if len(traj.t) == 0:
+        return None, None
+    return (_finite(np.sqrt(np.mean(np.sum(traj.v**2, axis=1)))), _finite(np.max(np.abs(traj.v))))
+
+
+def settling_time(traj, tol: float) -> float | None:
+    """First time after which ``|y - r|`` stays below ``tol`` (None if it never does)."""
+    err = np.linalg.norm(traj.y - traj.r, axis=1)
+    bad = np.nonzero(err >= tol)[0]
+    if len(bad) == 0:
+        return float(traj.t[0]) if len(traj.t) else None
+    if bad[-1] == len(err) - 1:
+        return None
+    return float(traj.t[bad[-1] + 1])

@@ -1,0 +1,366 @@
+"""The plant: equations written once as CasADi expressions, everything else derived.
+
+A :class:`Plant` holds a symbolic model
+
+.. math::  \\dot x = f(x, v, x(t-\\tau); p), \\qquad y = g(x; p)
+
+with named states, inputs and outputs and its parameters ``p`` as a frozen
+dataclass. From that single source it gives exact steady states, linearisations as
+:class:`control.StateSpace`, a :class:`control.NonlinearIOSystem` view, and the
+Python source of its right-hand side that the compiled simulator turns into
+machine code (:mod:`toolkit.plants._codegen`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import types
+from dataclasses import dataclass
+from typing import Callable, Sequence
+
+import casadi as ca
+import numpy as np
+
+from .._errors import ConfigError, check
+from ._codegen import python_source
+
+Equations = Callable[..., tuple]
+
+
+@dataclass(frozen=True)
+class SteadyState:
+    """A steady state ``f(x, v, x) = 0`` of a plant.
+
+    Attributes
+    ----------
+    x : ndarray, shape (n_states,)
+    v : ndarray, shape (n_inputs,)
+        The constant input that holds it (zero for an unstable steady state of the
+        free plant).
+    y : ndarray, shape (n_outputs,)
+    residual : float
+        ``max |f(x, v, x)|`` evaluated at the returned point.
+    """
+
+    x: np.ndarray
+    v: np.ndarray
+    y: np.ndarray
+    residual: float
+
+
+@dataclass(frozen=True)
+class DelayLinearization:
+    """Linearisation of a delay plant: ``dx/dt = A x + A_d x(t - tau) + B v``, ``y = C x``.
+
+    Attributes
+    ----------
+    A, A_d : ndarray, shape (n_states, n_states)
+    B : ndarray, shape (n_states, n_inputs)
+    C : ndarray, shape (n_outputs, n_states)
+    tau : float
+    """
+
+    A: np.ndarray
+    A_d: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    tau: float
+
+
+class Plant:
+    """A plant defined by CasADi expressions.
+
+    Parameters
+    ----------
+    name : str
+        Short name (used in kernel caches and reports).
+    equations : callable
+        ``equations(x, v, p, x_delayed) -> (f, y)`` returning CasADi ``SX`` column
+        vectors; ``x``, ``v``, ``x_delayed`` are ``SX`` symbols and ``p`` a namespace of
+        scalar ``SX`` symbols named as the fields of ``params``. ``x_delayed`` is the
+        state at ``t - delay`` (ignore it for a plant without delay).
+    params : frozen dataclass instance
+        Numeric parameter values (float fields).
+    states, inputs, outputs : sequence of str
+        Names; their lengths fix ``n_states``, ``n_inputs``, ``n_outputs``.
+    h : float
+        Default integration step (RK4).
+    x0 : array_like, shape (n_states,)
+        Default initial condition (the delay history is held constant at ``x0``).
+    delay : float, default 0
+        The delay ``tau`` of ``x_delayed``; 0 for an ordinary ODE.
+    bound : float, default 1e6
+        A state with ``max |x| > bound`` (or not finite) counts as diverged.
+    process_noise : float or array_like, shape (n_states,), default 0
+        Standard deviation of white process noise, per unit sqrt(time).
+    measurement_noise : float or array_like, shape (n_outputs,), default 0
+        Standard deviation of white measurement noise added to ``y``.
+    steady_state_guesses : sequence of array_like, optional
+        Starting points for the rootfinder in :meth:`steady_states`.
+
+    Examples
+    --------
+    A Rössler plant with three additive inputs:
+
+    >>> import casadi as ca
+    >>> from dataclasses import dataclass
+    >>> @dataclass(frozen=True)
+    ... class RosslerParams:
+    ...     a: float = 0.2
+    ...     b: float = 0.2
+    ...     c: float = 5.7
+    >>> def rossler(x, v, p, xd):
+    ...     f = ca.vertcat(-x[1] - x[2], x[0] + p.a * x[1], p.b + x[2] * (x[0] - p.c)) + v
+    ...     return f, x
+    >>> plant = Plant("rossler", rossler, RosslerParams(), states=("x", "y", "z"),
+    ...               inputs=("v1", "v2", "v3"), outputs=("x", "y", "z"), h=1e-2,
+    ...               x0=(1.0, 1.0, 0.0))
+    """
+
+    def __init__(
+        self,
+        name: str,
+        equations: Equations,
+        params,
+        *,
+        states: Sequence[str],
+        inputs: Sequence[str],
+        outputs: Sequence[str],
+        h: float,
+        x0,
+        delay: float = 0.0,
+        bound: float = 1e6,
+        process_noise=0.0,
+        measurement_noise=0.0,
+        steady_state_guesses: Sequence = (),
+    ):
+        check(dataclasses.is_dataclass(params) and not isinstance(params, type),
+              f"params must be a dataclass instance, got {params!r}")
+        check(h > 0 and np.isfinite(h), f"h = {h!r}: the integration step must be positive")
+        check(delay >= 0 and np.isfinite(delay), f"delay = {delay!r}: must be >= 0")
+        check(bound > 0, f"bound = {bound!r}: must be positive")
+        self.name = str(name)
+        self.equations = equations
+        self.params = params
+        self.states = tuple(states)
+        self.inputs = tuple(inputs)
+        self.outputs = tuple(outputs)
+        self.h = float(h)
+        self.delay = float(delay)
+        self.bound = float(bound)
+        self.x0 = self._vector(x0, self.n_states, "x0")
+        self.process_noise = self._vector(process_noise, self.n_states, "process_noise")
+        self.measurement_noise = self._vector(measurement_noise, self.n_outputs, "measurement_noise")
+        check(np.all(self.process_noise >= 0), f"process_noise = {process_noise!r}: must be >= 0")
+        check(np.all(self.measurement_noise >= 0),
+              f"measurement_noise = {measurement_noise!r}: must be >= 0")
+        self._guesses = tuple(np.asarray(g, float) for g in steady_state_guesses)
+        self._build()
+        if type(self) is Plant:
+            self._init_kwargs = dict(
+                name=name, equations=equations, params=params, states=self.states,
+                inputs=self.inputs, outputs=self.outputs, h=h, x0=x0, delay=delay, bound=bound,
+                process_noise=process_noise, measurement_noise=measurement_noise,
+                steady_state_guesses=steady_state_guesses)
+
+    # -- construction -------------------------------------------------------------
+    @staticmethod
+    def _vector(value, n, what):
+        arr = np.broadcast_to(np.asarray(value, dtype=float), (n,)).copy()
+        check(np.all(np.isfinite(arr)), f"{what} = {value!r}: must be finite")
+        return arr
+
+    def _build(self):
+        names = [f.name for f in dataclasses.fields(self.params)]
+        x = ca.SX.sym("x", self.n_states)
+        v = ca.SX.sym("v", self.n_inputs)
+        xd = ca.SX.sym("xd", self.n_states)
+        psym = ca.SX.sym("p", len(names))
+        ns = types.SimpleNamespace(**{n: psym[i] for i, n in enumerate(names)})
+        f, y = self.equations(x, v, ns, xd)
+        f, y = ca.densify(ca.vec(f)), ca.densify(ca.vec(y))
+        if f.shape[0] != self.n_states or y.shape[0] != self.n_outputs:
+            raise ConfigError(
+                f"plant {self.name!r}: equations give {f.shape[0]} derivatives and {y.shape[0]} "
+                f"outputs; expected {self.n_states} states and {self.n_outputs} outputs"
+            )
+        self._sym = types.SimpleNamespace(x=x, v=v, xd=xd, p=psym, f=f, y=y)
+        self._param_names = tuple(names)
+        #: CasADi functions of the symbolic model, parameters as an explicit input.
+        self.f_fun = ca.Function("f", [x, v, xd, psym], [f], ["x", "v", "xd", "p"], ["dx"])
+        self.g_fun = ca.Function("g", [x, psym], [y], ["x", "p"], ["y"])
+        self._jac = ca.Function(
+            "jacobians", [x, v, xd, psym],
+            [ca.densify(ca.jacobian(f, x)), ca.densify(ca.jacobian(f, xd)),
+             ca.densify(ca.jacobian(f, v)), ca.densify(ca.jacobian(y, x))],
+        )
+
+    # -- basic facts --------------------------------------------------------------
+    @property
+    def n_states(self) -> int:
+        return len(self.states)
+
+    @property
+    def n_inputs(self) -> int:
+        return len(self.inputs)
+
+    @property
+    def n_outputs(self) -> int:
+        return len(self.outputs)
+
+    @property
+    def p(self) -> np.ndarray:
+        """Parameter values as a vector, in the order of the dataclass fields."""
+        return np.array([float(getattr(self.params, n)) for n in self._param_names])
+
+    @property
+    def has_delay(self) -> bool:
+        return self.delay > 0
+
+    def with_params(self, **changes) -> "Plant":
+        """Return a copy of the plant with some parameters changed (e.g. model mismatch)."""
+        return self.replace(params=dataclasses.replace(self.params, **changes))
+
+    def replace(self, **changes) -> "Plant":
+        """Return a copy built with some constructor arguments changed.
+
+        Examples: ``plant.replace(h=1e-4)``, ``plant.replace(measurement_noise=0.01)``.
+        """
+        return type(self)(**{**self._init_kwargs, **changes})
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({self.params!r}, h={self.h:g}, delay={self.delay:g})"
+
+    # -- numerics (slow, validated paths; the simulator compiles its own) ---------
+    def rhs(self, x, v=None, x_delayed=None) -> np.ndarray:
+        """Evaluate ``f`` at a point. Shapes ``(n_states,)``, ``(n_inputs,)`` -> ``(n_states,)``."""
+        x = np.asarray(x, float)
+        v = np.zeros(self.n_inputs) if v is None else np.asarray(v, float)
+        xd = x if x_delayed is None else np.asarray(x_delayed, float)
+        return np.asarray(self.f_fun(x, v, xd, self.p)).ravel()
+
+    def output(self, x) -> np.ndarray:
+        """Evaluate ``g`` at a state: ``(n_states,) -> (n_outputs,)``."""
+        return np.asarray(self.g_fun(np.asarray(x, float), self.p)).ravel()
+
+    def steady_states(self, v=None) -> list[SteadyState]:
+        """Steady states of the plant under the constant input ``v`` (default 0).
+
+        Uses a CasADi Newton rootfinder from each of the plant's guesses and keeps the
+        distinct converged roots with ``max |f| < 1e-10`` (in the units of ``f``,
+        relative to the magnitude of its terms). Subclasses with known closed forms
+        override this.
+
+        Returns
+        -------
+        list of SteadyState
+        """
+        v = np.zeros(self.n_inputs) if v is None else np.asarray(v, float)
+        s = self._sym
+        res = ca.substitute(s.f, s.xd, s.x)
+        G = ca.Function("G", [s.x, s.v, s.p], [res])
+        solver = ca.rootfinder("ss", "newton", G, {"abstol": 1e-14, "max_iter": 200,
+                                                    "error_on_fail": False})
+        out: list[SteadyState] = []
+        for guess in self._guesses or (self.x0,):
+            try:
+                x = np.asarray(solver(guess, v, self.p)).ravel()
+            except RuntimeError:
+                continue
+            ss = self.steady_state_at(x, v)
+            if ss.residual < 1e-10 * self._residual_scale(x) and not any(
+                np.allclose(ss.x, o.x, rtol=1e-8, atol=1e-12) for o in out
+            ):
+                out.append(ss)
+        return out
+
+    def _residual_scale(self, x) -> float:
+        """Magnitude of the right-hand side's terms near ``x`` (1 for O(1) plants)."""
+        A = self.jacobians(x)[0] + self.jacobians(x)[1]
+        return max(1.0, float(np.max(np.abs(A) @ np.maximum(np.abs(x), 1e-300))))
+
+    def steady_state_at(self, x, v=None) -> SteadyState:
+        """Wrap a known steady state ``x`` (and its input) with its residual."""
+        x = np.asarray(x, float)
+        v = np.zeros(self.n_inputs) if v is None else np.asarray(v, float)
+        r = float(np.max(np.abs(self.rhs(x, v, x))))
+        return SteadyState(x=x, v=v, y=self.output(x), residual=r)
+
+    def steady_input(self, x) -> np.ndarray:
+        """The constant input that makes ``x`` a steady state (least squares).
+
+        Returns
+        -------
+        ndarray, shape (n_inputs,)
+        """
+        x = np.asarray(x, float)
+        f0 = self.rhs(x, np.zeros(self.n_inputs), x)
+        B = self.jacobians(x)[2]
+        return np.linalg.lstsq(B, -f0, rcond=None)[0]
+
+    def jacobians(self, x, v=None):
+        """``(df/dx, df/dx_delayed, df/dv, dg/dx)`` at ``(x, v)`` with ``x(t-tau) = x``."""
+        x = np.asarray(x, float)
+        v = np.zeros(self.n_inputs) if v is None else np.asarray(v, float)
+        return tuple(np.asarray(J) for J in self._jac(x, v, x, self.p))
+
+    def linearize(self, x, v=None, *, keep_delay: bool = False):
+        """Linearise at ``(x, v)``.
+
+        Parameters
+        ----------
+        x : array_like, shape (n_states,)
+        v : array_like, shape (n_inputs,), optional
+        keep_delay : bool
+            For a delay plant, return a :class:`DelayLinearization` that keeps
+            ``A_d`` apart. Otherwise the delayed state is identified with the current
+            one (``A + A_d``), which is exact only for steady behaviour.
+
+        Returns
+        -------
+        control.StateSpace or DelayLinearization
+        """
+        import control
+
+        A, Ad, B, C = self.jacobians(x, v)
+        if keep_delay:
+            return DelayLinearization(A=A, A_d=Ad, B=B, C=C, tau=self.delay)
+        D = np.zeros((self.n_outputs, self.n_inputs))
+        return control.ss(A + Ad, B, C, D, states=list(self.states), inputs=list(self.inputs),
+                          outputs=list(self.outputs), name=f"{self.name}_lin")
+
+    def to_nonlinear_iosystem(self):
+        """A :class:`control.NonlinearIOSystem` view (delay plants: not representable).
+
+        Raises
+        ------
+        ConfigError
+            For a plant with delay, which python-control's ODE systems cannot hold.
+        """
+        import control
+
+        if self.has_delay:
+            raise ConfigError(f"plant {self.name!r} has a delay tau = {self.delay}; "
+                              "python-control's NonlinearIOSystem holds ODEs only")
+        p = self.p
+
+        def upd(t, x, u, params):
+            return np.asarray(self.f_fun(x, u, x, p)).ravel()
+
+        def out(t, x, u, params):
+            return np.asarray(self.g_fun(x, p)).ravel()
+
+        return control.nlsys(upd, out, states=list(self.states), inputs=list(self.inputs),
+                             outputs=list(self.outputs), name=self.name)
+
+    # -- code generation for the compiled simulator --------------------------------
+    def kernel_source(self, decorator: str = "@numba.njit(cache=True, fastmath=False)") -> str:
+        """Python source of ``plant_f(x, v, xd, p, out)`` and ``plant_g(x, p, out)``."""
+        return (python_source(self.f_fun, "plant_f", decorator) + "\n"
+                + python_source(self.g_fun, "plant_g", decorator))
+
+    @property
+    def structure_key(self) -> str:
+        """Hash of the generated code: plants sharing it share one compiled kernel."""
+        return hashlib.sha1(self.kernel_source().encode()).hexdigest()[:16]

@@ -1,0 +1,97 @@
+"""The chaotic double-scroll circuit of the paper's FPGA experiment (Chang et al. 1998)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from .._errors import check
+from ._base import Plant, SteadyState
+
+_INPUTS = ("v1", "v2", "v3")
+_OUTPUTS = ("V1", "V2", "I")
+
+
+@dataclass(frozen=True)
+class DoubleScrollParams:
+    """Component values in SI units (paper Fig. 8): ohms, farads, henries, volts, amperes."""
+
+    R_n: float = 3.0e3
+    R_m: float = 455.0
+    R_d: float = 7.86e3
+    C1: float = 10e-9
+    C2: float = 10e-9
+    L: float = 55e-3
+    I_r: float = 5.63e-9
+    alpha: float = 11.6
+    V_d: float = 0.58
+
+    def __post_init__(self):
+        for f in self.__dataclass_fields__:
+            value = getattr(self, f)
+            check(isinstance(value, (int, float)) and np.isfinite(value) and value > 0,
+                  f"double-scroll {f} = {value!r}: must be a positive number")
+
+
+def _make_equations(actuated, observed):
+    def equations(x, v, p, xd):
+        V1, V2, I = x[0], x[1], x[2]
+        full = [0, 0, 0]
+        for j, name in enumerate(actuated):
+            full[_INPUTS.index(name)] = v[j]
+
+        def g(V):
+            return V / p.R_d + 2 * p.I_r * ca.sinh(p.alpha * V / p.V_d)
+
+        f = ca.vertcat(
+            (V1 / p.R_n - g(V1 - V2) + full[0]) / p.C1,
+            (g(V1 - V2) - I + full[1]) / p.C2,
+            (V2 - p.R_m * I + full[2]) / p.L,
+        )
+        y = ca.vertcat(*[x[_OUTPUTS.index(name)] for name in observed])
+        return f, y
+
+    return equations
+
+
+class DoubleScroll(Plant):
+    """The double-scroll circuit, state ``(V1, V2, I)``, time in seconds.
+
+    Parameters
+    ----------
+    params : DoubleScrollParams, optional
+    actuated : sequence of {"v1", "v2", "v3"}, default ("v1",)
+        Inputs present: currents into the V1 and V2 nodes, voltage across the inductor.
+    observed : sequence of {"V1", "V2", "I"}, default ("V1", "V2")
+    h : float, default 1e-8
+        Integration step of the analogue world (10 ns; the orbit time is ~24 us).
+    """
+
+    def __init__(self, params: DoubleScrollParams | None = None, *, actuated=("v1",),
+                 observed=("V1", "V2"), h: float = 1e-8, x0=(0.1, 0.0, 0.0),
+                 process_noise=0.0, measurement_noise=0.0):
+        actuated, observed = tuple(actuated), tuple(observed)
+        check(len(actuated) > 0 and set(actuated) <= set(_INPUTS) and
+              len(set(actuated)) == len(actuated),
+              f"actuated = {actuated!r}: choose a non-empty subset of {_INPUTS}")
+        check(len(observed) > 0 and set(observed) <= set(_OUTPUTS) and
+              len(set(observed)) == len(observed),
+              f"observed = {observed!r}: choose a non-empty subset of {_OUTPUTS}")
+        params = params or DoubleScrollParams()
+        # Steady states lie on V1/R_n = I, V2 = R_m I, I = g(V1 - V2): one guess each sign.
+        super().__init__(
+            "double_scroll_" + "".join(actuated) + "_" + "".join(observed),
+            _make_equations(actuated, observed), params, states=_OUTPUTS, inputs=actuated,
+            outputs=observed, h=h, x0=x0, bound=1e3, process_noise=process_noise,
+            measurement_noise=measurement_noise,
+            steady_state_guesses=((0.0, 0.0, 0.0), (0.59, 0.09, 2.0e-4), (-0.59, -0.09, -2.0e-4)),
+        )
+        self.actuated, self.observed = actuated, observed
+        self._init_kwargs = dict(params=params, actuated=actuated, observed=observed, h=h, x0=x0,
+                                 process_noise=process_noise, measurement_noise=measurement_noise)
+
+    def steady_states(self, v=None) -> list[SteadyState]:
+        """The origin and the two symmetric USSs ``(+/-0.59 V, +/-0.09 V, +/-0.20 mA)``."""
+        return super().steady_states(v)

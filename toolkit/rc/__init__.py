@@ -1,0 +1,9 @@
+"""Reservoirs, exploration input, ridge regression, single-layer and deep ESN controllers."""
+
+from ._esn import DeepESNController, ESNController, ExplorationTap, FittedLayer, layer_report
+from ._exploration import exploration_signal
+from ._reservoir import Reservoir, ReservoirSpec
+from ._ridge import RidgeAccumulator
+
+__all__ = ["ReservoirSpec", "Reservoir", "exploration_signal", "RidgeAccumulator",
+           "ESNController", "DeepESNController", "ExplorationTap", "FittedLayer", "layer_report"]

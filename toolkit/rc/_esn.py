@@ -1,0 +1,414 @@
+"""Single-layer (direct inverse) and deep ESN controllers.
+
+Training (paper Fig. 1a): the plant is driven by the exploration input ``v_train``
+(added to whatever the earlier layers apply); the new reservoir sees ``y(t - delta)``
+through ``W_in^y`` and ``y(t)`` through ``W_in^r`` and its readout learns
+``v_train(t - delta)``. Control (Fig. 1b): the reservoir sees ``y(t)`` and
+``r(t + delta)`` and its output is applied. A deep controller sums the outputs of
+layers trained one after another, each on the plant as controlled by the earlier
+ones (Sec. V).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .._errors import ConfigError, check
+from ..sim import LoopState, Tap, Trajectory, simulate, steps_of
+from ._exploration import exploration_signal
+from ._reservoir import Reservoir, ReservoirSpec
+from ._ridge import RidgeAccumulator
+
+
+@dataclass(frozen=True)
+class FittedLayer:
+    """A trained layer as the simulator and the hardware model read it.
+
+    Attributes
+    ----------
+    W, W_in, b, c : see :class:`Reservoir`
+    W_out_ : ndarray, shape (l, N)
+    """
+
+    W: np.ndarray
+    W_in: np.ndarray
+    b: np.ndarray
+    c: float
+    W_out_: np.ndarray
+
+    @property
+    def W_out(self) -> np.ndarray:
+        return self.W_out_
+
+
+class ExplorationTap(Tap):
+    """Feeds ``v_train`` to the loop and accumulates the ridge sums of the training layer.
+
+    Sample ``k`` (time ``t_k = k h`` from the start of the phase) pairs the layer state
+    ``u(t_k)`` with the target ``v_train(t_k - delta)``, for ``T_init <= t_k < T_train``.
+    """
+
+    def __init__(self, layer: Reservoir, signal_half: np.ndarray, *, delta: float, h: float,
+                 T_init: float, T_train: float, accumulator: RidgeAccumulator):
+        self.layer, self._sig, self.delta = layer, signal_half, delta
+        self._d = steps_of(delta, h, "delta")
+        self._k0, self._k1 = steps_of(T_init, h, "T_init"), steps_of(T_train, h, "T_train")
+        self.acc = accumulator
+        self._fold_len = max(1, -(-(self._k1 - self._k0) // accumulator.folds))
+
+    def signal_half(self, k0: int, n: int) -> np.ndarray:
+        return self._sig[2 * k0: 2 * (k0 + n) + 1]
+
+    def consume(self, k0: int, features: np.ndarray) -> None:
+        ks = k0 + np.arange(features.shape[0])
+        sel = (ks >= self._k0) & (ks < self._k1)
+        if not np.any(sel):
+            return
+        ks = ks[sel]
+        U = features[sel]
+        V = self._sig[2 * (ks - self._d)]
+        folds = np.minimum((ks - self._k0) // self._fold_len, self.acc.folds - 1)
+        for f in np.unique(folds):
+            m = folds == f
+            self.acc.add(U[m], V[m], int(f))
+
+
+class ESNController:
+    """A single-layer reservoir controller trained by direct inverse learning.
+
+    Hyperparameters are stored as given; :meth:`fit` does the work (scikit-learn
+    conventions: learned attributes end in ``_``).
+
+    Parameters
+    ----------
+    reservoir : ReservoirSpec
+    delta : float
+        Look-ahead ``delta`` (a multiple of the plant step).
+    lam : float
+        ``lambda``: exploration cut-off ``1 / lambda``.
+    p : float
+        Exploration amplitude.
+    T_init, T_train : float
+        Training samples are taken from ``T_init`` to ``T_train`` of the exploration
+        phase (``delta <= T_init < T_train``).
+    beta : float
+        Ridge parameter (time-averaged convention, see :mod:`toolkit.rc._ridge`).
+    cv_betas : sequence of float, optional
+        If given, ``beta`` is chosen among these by 5-fold blocked cross-validation.
+    seed : int or numpy.random.SeedSequence, optional
+        Streams for the reservoir and the exploration input.
+
+    Attributes
+    ----------
+    layer_ : FittedLayer
+    W_out_ : ndarray, shape (l, N)
+    inversion_error_ : float
+        Normalised RMS error of the readout on its training samples.
+    beta_ : float
+    train_seconds_ : float
+    training_ : Trajectory
+        The recorded exploration phase.
+    """
+
+    needs = "data only"
+    dt = None
+
+    def __init__(self, reservoir: ReservoirSpec | None = None, *, delta: float = 0.05,
+                 lam: float = 0.05, p: float = 10.0, T_init: float = 25.0, T_train: float = 250.0,
+                 beta: float = 1e-8, cv_betas=None, seed=None):
+        self.reservoir = reservoir if reservoir is not None else ReservoirSpec()
+        self.delta, self.lam, self.p = delta, lam, p
+        self.T_init, self.T_train, self.beta = T_init, T_train, beta
+        self.cv_betas, self.seed = cv_betas, seed
+        self.validate()
+
+    def validate(self) -> None:
+        """Check the hyperparameters; raise :class:`ConfigError` naming the first bad one."""
+        check(isinstance(self.reservoir, ReservoirSpec),
+              f"reservoir = {self.reservoir!r}: must be a ReservoirSpec")
+        check(self.delta > 0, f"delta = {self.delta!r}: must be > 0")
+        check(self.lam > 0, f"lambda = {self.lam!r}: must be > 0")
+        check(self.p >= 0, f"p = {self.p!r}: must be >= 0")
+        check(self.beta >= 0, f"beta = {self.beta!r}: must be >= 0")
+        check(self.T_train > 0, f"T_train = {self.T_train!r}: must be > 0")
+        check(self.delta <= self.T_init < self.T_train,
+              f"T_init = {self.T_init!r}: must satisfy delta = {self.delta} <= T_init < T_train = {self.T_train}")
+
+    # -- the controller protocol -----------------------------------------------------
+    @property
+    def n_inputs(self) -> int:
+        return self.W_out_.shape[0]
+
+    @property
+    def n_outputs(self) -> int:
+        return self.layer_.W_in.shape[1] // 2
+
+    def compiled_layers(self) -> tuple[FittedLayer, ...]:
+        """Layers for the compiled closed loop (plant and reservoirs integrated together)."""
+        return (self.layer_,)
+
+    def reset(self, seed=None) -> tuple:
+        """Reservoir states at rest (the reservoir is deterministic: ``seed`` is unused)."""
+        return tuple(np.zeros(lay.W.shape[0]) for lay in self.compiled_layers())
+
+    def step(self, state, t, y, reference):
+        """One RK4 step of length ``h_`` with ``y`` and ``r(t + delta)`` held; returns ``(v, state)``."""
+        return _python_step(self.compiled_layers(), state, t, y, reference, self.delta, self.h_)
+
+    # -- training ------------------------------------------------------------------------
+    def fit(self, plant, reference=None, *, previous=None, state: LoopState | None = None,
+            x0=None, record_every: int = 10, progress: bool = False) -> "ESNController":
+        """Train on ``plant`` (optionally as already controlled by ``previous``).
+
+        Parameters
+        ----------
+        plant : Plant
+        reference : Reference, optional
+            What ``previous`` tracks while this layer explores (needed with ``previous``).
+        previous : controller with ``compiled_layers()``, optional
+            Earlier layers; they stay in control during this layer's training.
+        state : LoopState, optional
+            Continue a running loop (the deep protocol); else start at ``x0``.
+        record_every : int
+            Decimation of the recorded training trajectory.
+
+        Returns
+        -------
+        self
+        """
+        self.validate()
+        h = plant.h
+        steps_of(self.delta, h, "delta")
+        n = steps_of(self.T_train, h, "T_train")
+        steps_of(self.T_init, h, "T_init")
+        ss = self.seed if isinstance(self.seed, np.random.SeedSequence) else np.random.SeedSequence(self.seed)
+        s_res, s_exp, s_noise = ss.spawn(3)
+        res = Reservoir.generate(self.reservoir, plant.n_outputs, s_res)
+        sig = exploration_signal(2 * n + 1, h / 2, self.lam, self.p, plant.n_inputs,
+                                 np.random.default_rng(s_exp))
+        folds = 5 if self.cv_betas is not None else 1
+        acc = RidgeAccumulator(res.N, plant.n_inputs, folds=folds)
+        tap = ExplorationTap(res, sig, delta=self.delta, h=h, T_init=self.T_init,
+                             T_train=self.T_train, accumulator=acc)
+        tic = time.perf_counter()
+        traj = simulate(plant, previous, reference if previous is not None else None,
+                        duration=self.T_train, state=state, x0=x0, tap=tap,
+                        record_every=record_every, seed=s_noise, progress=progress,
+                        label="train")
+        if traj.diverged:
+            raise _TrainingDiverged(traj)
+        if self.cv_betas is not None:
+            self.beta_, self.cv_errors_ = acc.cross_validate(self.cv_betas)
+        else:
+            self.beta_ = float(self.beta)
+        W_out = acc.solve(self.beta_)
+        self.train_seconds_ = time.perf_counter() - tic
+        self.layer_ = FittedLayer(W=res.W, W_in=res.W_in, b=res.b, c=res.c, W_out_=W_out)
+        self.W_out_ = W_out
+        self.inversion_error_ = acc.nrmse(W_out)
+        self.h_ = h
+        self.training_ = traj
+        self.v_train_ = sig[::2]
+        return self
+
+    def get_params(self) -> dict:
+        return dict(reservoir=self.reservoir, delta=self.delta, lam=self.lam, p=self.p,
+                    T_init=self.T_init, T_train=self.T_train, beta=self.beta,
+                    cv_betas=self.cv_betas, seed=self.seed)
+
+
+class _TrainingDiverged(Exception):
+    def __init__(self, trajectory: Trajectory):
+        super().__init__(f"training diverged at t = {trajectory.t_diverged:.6g}")
+        self.trajectory = trajectory
+
+
+def _python_step(layers, state, t, y, reference, delta, h):
+    """Protocol step of reservoir layers in NumPy (the simulator's slow, general path)."""
+    y = np.asarray(y, float)
+    r = np.asarray(reference(t + delta), float)
+    z = np.concatenate([y, r])
+    v = 0.0
+    new = []
+    for lay, u in zip(layers, state):
+        drive = lay.W_in @ z + lay.b
+
+        def f(u_):
+            return (np.tanh(lay.W @ u_ + drive) - u_) / lay.c
+
+        v = v + lay.W_out_ @ u
+        k1 = f(u)
+        k2 = f(u + 0.5 * h * k1)
+        k3 = f(u + 0.5 * h * k2)
+        k4 = f(u + h * k3)
+        new.append(u + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4))
+    return np.atleast_1d(v), tuple(new)
+
+
+class DeepESNController:
+    """A deep ESN controller: layers trained one after another, outputs summed.
+
+    Parameters
+    ----------
+    layers : sequence of ESNController
+        Unfitted layer specifications, in training order (hyperparameters may differ
+        per layer, except ``delta``, which all layers share).
+    control_time : float, default 10
+        Length of the control phase that follows each layer's training.
+    free_time : float, default 20
+        Free run of the plant before the first layer trains.
+    window : float, default 5
+        Each layer's control error is averaged over the last ``window`` of its
+        control phase.
+
+    Attributes
+    ----------
+    layers_ : tuple of ESNController
+        The fitted layers.
+    report_ : list of dict
+        Per layer: ``layer, nodes, inversion_error, control_error, control_rms,
+        control_max, train_seconds``.
+    history_ : Trajectory
+        The whole protocol: free run, then training and control phases.
+    """
+
+    needs = "data only"
+    dt = None
+
+    def __init__(self, layers, *, control_time: float = 10.0, free_time: float = 20.0,
+                 window: float = 5.0):
+        self.layers = tuple(layers)
+        check(len(self.layers) >= 1, "layers: give at least one ESNController")
+        for lay in self.layers:
+            check(isinstance(lay, ESNController), f"layers: {lay!r} is not an ESNController")
+        deltas = {lay.delta for lay in self.layers}
+        check(len(deltas) == 1, f"delta = {sorted(deltas)}: all layers must share one delta")
+        check(control_time > 0, f"control_time = {control_time!r}: must be > 0")
+        check(0 < window <= control_time,
+              f"window = {window!r}: must satisfy 0 < window <= control_time = {control_time}")
+        check(free_time >= 0, f"free_time = {free_time!r}: must be >= 0")
+        self.control_time, self.free_time, self.window = control_time, free_time, window
+        self.layers_ = ()
+
+    @classmethod
+    def from_fitted(cls, fitted, **kw) -> "DeepESNController":
+        """Wrap already fitted layers (e.g. loaded from disk)."""
+        obj = cls(list(fitted), **kw)
+        obj.layers_ = tuple(fitted)
+        return obj
+
+    @property
+    def delta(self) -> float:
+        return self.layers[0].delta
+
+    @property
+    def n_inputs(self) -> int:
+        return self.layers_[0].n_inputs
+
+    @property
+    def n_outputs(self) -> int:
+        return self.layers_[0].n_outputs
+
+    @property
+    def h_(self) -> float:
+        return self.layers_[0].h_
+
+    def compiled_layers(self):
+        return tuple(lay.layer_ for lay in self.layers_)
+
+    def truncated(self, n: int) -> "DeepESNController":
+        """The controller made of the first ``n`` fitted layers."""
+        return DeepESNController.from_fitted(self.layers_[:n], control_time=self.control_time,
+                                             free_time=self.free_time, window=self.window)
+
+    reset = ESNController.reset
+
+    def step(self, state, t, y, reference):
+        return _python_step(self.compiled_layers(), state, t, y, reference, self.delta, self.h_)
+
+    def fit(self, plant, reference, *, x0=None, seed=None, record_every: int = 10,
+            progress: bool = False, on_layer=None) -> "DeepESNController":
+        """Run the layered protocol (paper Fig. 6) on ``plant`` towards ``reference``.
+
+        Free run for ``free_time``; then for each layer: its exploration phase with
+        the earlier layers in control (``T_train`` of that layer), then a control
+        phase of ``control_time`` with all layers so far. Each phase continues the
+        state of the previous one.
+
+        Parameters
+        ----------
+        plant : Plant
+        reference : Reference or array_like
+        x0 : array_like, optional
+        seed : int or SeedSequence, optional
+            Measurement/process noise stream of the loop.
+        on_layer : callable, optional
+            Called as ``on_layer(i, row)`` after each layer's control phase.
+
+        Returns
+        -------
+        self
+            If the loop diverges, ``status_`` is ``"diverged"`` and ``t_diverged_`` set;
+            the layers fitted so far are kept.
+        """
+        fitted, parts, self.report_ = [], [], []
+        self.status_, self.t_diverged_ = "ok", None
+        traj = simulate(plant, None, None, duration=self.free_time, x0=x0, seed=seed,
+                        record_every=record_every, label="free",
+                        state=None) if self.free_time > 0 else None
+        state = traj.final_state if traj is not None else None
+        if traj is not None:
+            parts.append(traj)
+        current = None
+        for i, spec in enumerate(self.layers):
+            layer = ESNController(**spec.get_params())
+            try:
+                layer.fit(plant, reference, previous=current, state=state, x0=x0,
+                          record_every=record_every, progress=progress)
+            except _TrainingDiverged as exc:
+                parts.append(exc.trajectory)
+                self._diverged(exc.trajectory)
+                break
+            parts.append(layer.training_)
+            fitted.append(layer)
+            current = DeepESNController.from_fitted(fitted, control_time=self.control_time,
+                                                    free_time=self.free_time, window=self.window)
+            ctrl = simulate(plant, current, reference, duration=self.control_time,
+                            state=layer.training_.final_state, record_every=record_every,
+                            progress=progress, label=f"control {i + 1}")
+            parts.append(ctrl)
+            state = ctrl.final_state
+            row = layer_report(i + 1, layer, ctrl.window(ctrl.t[-1] - self.window + 1e-12) if len(ctrl.t) else ctrl)
+            if ctrl.diverged:
+                self._diverged(ctrl)
+                row.update(control_error=None, control_rms=None, control_max=None)
+                self.report_.append(row)
+                break
+            self.report_.append(row)
+            if on_layer is not None:
+                on_layer(i, row)
+        self.layers_ = tuple(fitted)
+        self.history_ = Trajectory.concatenate(parts)
+        return self
+
+    def _diverged(self, traj):
+        self.status_, self.t_diverged_ = "diverged", traj.t_diverged
+
+
+def layer_report(index: int, layer: ESNController, window: Trajectory) -> dict:
+    """The per-layer row of reports and ``result.json``."""
+    from ..metrics import control_effort, control_error
+
+    rms, peak = control_effort(window)
+    return {
+        "layer": index,
+        "nodes": layer.reservoir.N,
+        "inversion_error": float(layer.inversion_error_),
+        "control_error": control_error(window),
+        "control_rms": rms,
+        "control_max": peak,
+        "train_seconds": float(layer.train_seconds_),
+    }

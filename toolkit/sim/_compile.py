@@ -1,0 +1,51 @@
+"""Build (once per plant structure) and load the compiled closed-loop kernel.
+
+The kernel template (``_kernel_template.py``) and the plant's generated functions are
+written together into one module in a cache directory and imported from there, so
+numba's on-disk cache (``cache=True``) serves every later process: the first run of
+a plant compiles for a few seconds, later runs load in milliseconds.
+
+The cache directory is ``$DESN_CACHE_DIR`` or ``~/.cache/desn``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+_TEMPLATE = Path(__file__).with_name("_kernel_template.py")
+_LOADED: dict[str, object] = {}
+
+
+def cache_dir() -> Path:
+    """Directory holding generated kernel modules and numba's cache of them."""
+    root = os.environ.get("DESN_CACHE_DIR") or os.path.join(Path.home(), ".cache", "desn")
+    path = Path(root) / "kernels"
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def kernel_for(plant):
+    """Return the compiled kernel module for ``plant`` (its ``run_chunk`` function)."""
+    source = _TEMPLATE.read_text() + "\n\n# ---- generated from the plant's CasADi model ----\n"
+    source += plant.kernel_source()
+    key = hashlib.sha1(source.encode()).hexdigest()[:16]
+    if key in _LOADED:
+        return _LOADED[key]
+    name = f"desn_kernel_{key}"
+    path = cache_dir() / f"{name}.py"
+    if not path.exists() or path.read_text() != source:
+        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
+        with os.fdopen(fd, "w") as fh:
+            fh.write(source)
+        os.replace(tmp, path)  # atomic: concurrent workers never see half a file
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+    _LOADED[key] = module
+    return module

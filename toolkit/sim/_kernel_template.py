@@ -1,0 +1,197 @@
+# The closed-loop RK4 kernel, compiled by numba once per plant structure.
+#
+# This file is a *template*: toolkit.sim._compile appends the plant's generated
+# ``plant_f(x, v, xd, p, out)`` and ``plant_g(x, p, out)`` (derived from its CasADi
+# model) and imports the result from a cache directory, so that numba's on-disk
+# cache serves later processes. It is never imported on its own.
+#
+# State conventions (all float64 unless noted):
+#   x        (nx,)        plant state at t_k
+#   hx       (D+1, nx)    ring of past plant states at the step points (delay plants)
+#   hy       (d+1, m)     ring of past measured outputs (the training layer's y(t - delta))
+#   u        (NU,)        all reservoir states, layer i in u[offs[i]:offs[i+1]]
+#   mode     (L,) int64   0: control (sees y(t), r(t + delta)); 1: training (sees
+#                         y(t - delta), y(t); its output is not applied); 2: switched off
+#   r_half   (2n+1, m)    r(t + delta) at t_k + j h / 2 (the RK4 stage times)
+#   ve_half  (2n+1, l)    input added to the controller's: exploration, or a held
+#                         sampled-data input
+#   noise_y  (n+1, m)     measurement noise of step k (held over the step); row n is
+#                         the next chunk's row 0
+#   noise_x  (n, nx)      process noise increment of step k (added after the step)
+# Outputs of one call: features (n, N_train) = training-layer state at t_k, the
+# records every ``rec_every`` steps, and the status (0 ok, 1 diverged) with the step.
+import math
+
+import numba
+import numpy as np
+
+
+@numba.njit(cache=True, fastmath=True, inline="always")
+def _tanh(a):
+    # 1 - 2 / (exp(2a) + 1): exact to rounding in absolute terms, saturates cleanly
+    # at +/-1, and about twice as fast as libm's tanh inside the reservoir loop.
+    return 1.0 - 2.0 / (math.exp(2.0 * a) + 1.0)
+
+
+@numba.njit(cache=True, fastmath=True)
+def _reservoir_rhs(u, du, a_in, b_in, offs, aoffs, Wa, bias, inv_c, i, m):
+    """du = (tanh(W u + W_in^y a + W_in^r b + bias) - u) / c for layer i.
+
+    ``Wa`` holds each layer's ``W`` and ``W_in`` side by side, shape ``(n, n + 2m)``;
+    local views keep the inner loops contiguous so that LLVM vectorises them.
+    """
+    o0 = offs[i]
+    n = offs[i + 1] - o0
+    w = n + 2 * m
+    ul = u[o0:o0 + n]
+    dul = du[o0:o0 + n]
+    bl = bias[o0:o0 + n]
+    Wl = Wa[aoffs[i]:aoffs[i] + n * w].reshape((n, w))
+    ic = inv_c[i]
+    for r in range(n):
+        acc = bl[r]
+        for c in range(n):
+            acc += Wl[r, c] * ul[c]
+        for c in range(m):
+            acc += Wl[r, n + c] * a_in[c] + Wl[r, n + m + c] * b_in[c]
+        dul[r] = (_tanh(acc) - ul[r]) * ic
+
+
+@numba.njit(cache=True, fastmath=True)
+def _deriv(x, u, xd, ydel, rr, ve, noise, p, offs, aoffs, oofs, Wa, bias, inv_c,
+           Wout, mode, dx, du, v, y, vl, z):
+    """Right-hand side of the whole loop at one stage; fills dx, du, v, y and vl."""
+    L = mode.shape[0]
+    m = y.shape[0]
+    l = v.shape[0]
+    plant_g(x, p, y)
+    for j in range(m):
+        y[j] += noise[j]
+    for j in range(l):
+        v[j] = ve[j]
+    for i in range(L):
+        o0 = offs[i]
+        n = offs[i + 1] - o0
+        ul = u[o0:o0 + n]
+        Wo = Wout[oofs[i]:oofs[i] + l * n].reshape((l, n))
+        for j in range(l):
+            acc = 0.0
+            if mode[i] == 0:
+                for c in range(n):
+                    acc += Wo[j, c] * ul[c]
+                v[j] += acc
+            vl[i, j] = acc
+        if mode[i] == 0:
+            _reservoir_rhs(u, du, y, rr, offs, aoffs, Wa, bias, inv_c, i, m)
+        elif mode[i] == 1:
+            _reservoir_rhs(u, du, ydel, y, offs, aoffs, Wa, bias, inv_c, i, m)
+        else:
+            for c in range(n):
+                du[o0 + c] = 0.0
+    plant_f(x, v, xd, p, dx)
+
+
+@numba.njit(cache=True, fastmath=True)
+def run_chunk(x, hx, hx_pos, hy, hy_pos, u, p, offs, aoffs, oofs, Wa, bias, inv_c,
+              Wout, mode, train_layer, n, h, bound, r_half, ve_half, noise_y, noise_x,
+              features, k0, rec_every, rec_x, rec_y, rec_v, rec_vl):
+    nx = x.shape[0]
+    m = hy.shape[1]
+    l = ve_half.shape[1]
+    L = mode.shape[0]
+    NU = u.shape[0]
+    D = hx.shape[0] - 1
+    d = hy.shape[0] - 1
+    k1x = np.empty(nx); k2x = np.empty(nx); k3x = np.empty(nx); k4x = np.empty(nx)
+    k1u = np.empty(NU); k2u = np.empty(NU); k3u = np.empty(NU); k4u = np.empty(NU)
+    xs = np.empty(nx); us = np.empty(NU)
+    xd0 = np.empty(nx); xdm = np.empty(nx); xd1 = np.empty(nx)
+    yd0 = np.empty(m); ydm = np.empty(m); yd1 = np.empty(m)
+    v = np.empty(l); y = np.empty(m); vl = np.zeros((max(L, 1), l))
+    nmax = 0
+    for i in range(L):
+        nmax = max(nmax, offs[i + 1] - offs[i])
+    z = np.empty(nmax + 2 * m)
+    t0 = 0
+    if train_layer >= 0:
+        t0 = offs[train_layer]
+    nt = features.shape[1]
+    rec = 0
+    for k in range(n):
+        # delayed plant state at the stage times (linear interpolation at mid-step)
+        if D > 0:
+            a = (hx_pos + 1) % (D + 1)     # x_{k-D}
+            b = (hx_pos + 2) % (D + 1)     # x_{k-D+1}
+            for j in range(nx):
+                xd0[j] = hx[a, j]
+                xd1[j] = hx[b, j]
+                xdm[j] = 0.5 * (xd0[j] + xd1[j])
+        # delayed measurement y(t - delta) for the training layer
+        a = (hy_pos + 1) % (d + 1)
+        b = (hy_pos + 2) % (d + 1)
+        for j in range(m):
+            yd0[j] = hy[a, j]
+            yd1[j] = hy[b, j]
+            ydm[j] = 0.5 * (yd0[j] + yd1[j])
+        for j in range(nt):
+            features[k, j] = u[t0 + j]
+        ny = noise_y[k]
+        # stage 1
+        _deriv(x, u, xd0 if D > 0 else x, yd0, r_half[2 * k], ve_half[2 * k], ny, p, offs, aoffs,
+               oofs, Wa, bias, inv_c, Wout, mode, k1x, k1u, v, y, vl, z)
+        if rec_every > 0 and (k0 + k) % rec_every == 0:
+            for j in range(nx):
+                rec_x[rec, j] = x[j]
+            for j in range(m):
+                rec_y[rec, j] = y[j]
+            for j in range(l):
+                rec_v[rec, j] = v[j]
+            for i in range(L):
+                for j in range(l):
+                    rec_vl[rec, i, j] = vl[i, j]
+            rec += 1
+        # stage 2
+        for j in range(nx):
+            xs[j] = x[j] + 0.5 * h * k1x[j]
+        for j in range(NU):
+            us[j] = u[j] + 0.5 * h * k1u[j]
+        _deriv(xs, us, xdm if D > 0 else xs, ydm, r_half[2 * k + 1], ve_half[2 * k + 1], ny, p,
+               offs, aoffs, oofs, Wa, bias, inv_c, Wout, mode, k2x, k2u, v, y, vl, z)
+        # stage 3
+        for j in range(nx):
+            xs[j] = x[j] + 0.5 * h * k2x[j]
+        for j in range(NU):
+            us[j] = u[j] + 0.5 * h * k2u[j]
+        _deriv(xs, us, xdm if D > 0 else xs, ydm, r_half[2 * k + 1], ve_half[2 * k + 1], ny, p,
+               offs, aoffs, oofs, Wa, bias, inv_c, Wout, mode, k3x, k3u, v, y, vl, z)
+        # stage 4
+        for j in range(nx):
+            xs[j] = x[j] + h * k3x[j]
+        for j in range(NU):
+            us[j] = u[j] + h * k3u[j]
+        _deriv(xs, us, xd1 if D > 0 else xs, yd1, r_half[2 * k + 2], ve_half[2 * k + 2], ny, p,
+               offs, aoffs, oofs, Wa, bias, inv_c, Wout, mode, k4x, k4u, v, y, vl, z)
+        ok = True
+        for j in range(nx):
+            x[j] += h / 6.0 * (k1x[j] + 2.0 * k2x[j] + 2.0 * k3x[j] + k4x[j]) + noise_x[k, j]
+            if not (abs(x[j]) <= bound):
+                ok = False
+        for j in range(NU):
+            u[j] += h / 6.0 * (k1u[j] + 2.0 * k2u[j] + 2.0 * k3u[j] + k4u[j])
+            if not (abs(u[j]) <= 1e6):
+                ok = False
+        for j in range(l):
+            if not (abs(v[j]) < 1e300):
+                ok = False
+        # push the new step point into the rings
+        if D > 0:
+            hx_pos = (hx_pos + 1) % (D + 1)
+            for j in range(nx):
+                hx[hx_pos, j] = x[j]
+        plant_g(x, p, y)
+        hy_pos = (hy_pos + 1) % (d + 1)
+        for j in range(m):
+            hy[hy_pos, j] = y[j] + noise_y[k + 1, j]
+        if not ok:
+            return 1, k, hx_pos, hy_pos, rec
+    return 0, n, hx_pos, hy_pos, rec

@@ -1,0 +1,395 @@
+"""The closed loop: plant + controller (+ exploration) + reference -> Trajectory.
+
+One simulator serves training and control phases. Reservoir controllers (which
+expose ``compiled_layers()``) are integrated *together with the plant* by RK4 in the
+compiled kernel; any other controller of the protocol is sampled every
+``controller.dt`` and its input held (zero-order hold) while the same kernel
+integrates the plant alone.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, replace
+from typing import Any, Sequence
+
+import numpy as np
+
+from .._errors import ConfigError, DivergenceError, check
+from ..references import Reference, as_reference
+from ._compile import kernel_for
+
+CHUNK = 8192  # steps per kernel call: bounds memory, gives progress and divergence checks
+
+
+def steps_of(duration: float, h: float, what: str) -> int:
+    """``duration / h`` as an integer, or a :class:`ConfigError` naming ``what``."""
+    n = duration / h
+    if abs(n - round(n)) > 1e-6 * max(1.0, n) or n < 0:
+        raise ConfigError(f"{what} = {duration!r}: must be a non-negative multiple of the step h = {h:g}")
+    return int(round(n))
+
+
+@dataclass
+class LoopState:
+    """Everything the closed loop carries from one phase to the next.
+
+    Attributes
+    ----------
+    t : float
+        Time of the current step point.
+    x : ndarray, shape (n_states,)
+    hx : ndarray, shape (D + 1, n_states)
+        Ring of past plant states (``D = delay / h``); ``hx_pos`` indexes ``x``.
+    hy : ndarray, shape (d + 1, n_outputs)
+        Ring of past measured outputs (``d = delta / h``); ``hy_pos`` indexes ``y(t)``.
+    u : tuple of ndarray
+        Reservoir states, one per layer of the controller in use (plus a training
+        layer when one was added).
+    noise_y : ndarray, shape (n_outputs,)
+        Measurement noise of the current step.
+    rng : numpy.random.Generator
+        The noise stream.
+    """
+
+    t: float
+    x: np.ndarray
+    hx: np.ndarray
+    hx_pos: int
+    hy: np.ndarray
+    hy_pos: int
+    u: tuple
+    noise_y: np.ndarray
+    rng: np.random.Generator
+
+    def copy(self) -> "LoopState":
+        return replace(self, x=self.x.copy(), hx=self.hx.copy(), hy=self.hy.copy(),
+                       u=tuple(a.copy() for a in self.u), noise_y=self.noise_y.copy())
+
+    def y_history(self, steps: int) -> np.ndarray:
+        """The last ``steps + 1`` measured outputs, oldest first, shape ``(steps+1, m)``."""
+        d = self.hy.shape[0] - 1
+        check(steps <= d, f"history of {steps} steps requested; the state keeps {d}")
+        idx = [(self.hy_pos - j) % (d + 1) for j in range(steps, -1, -1)]
+        return self.hy[idx]
+
+
+def initial_state(plant, *, x0=None, seed=None, history: int = 1, t0: float = 0.0) -> LoopState:
+    """A loop state at ``x0`` with constant histories (the plant's delay buffer included).
+
+    Parameters
+    ----------
+    plant : Plant
+    x0 : array_like, shape (n_states,), optional
+        Defaults to ``plant.x0``.
+    seed : int or numpy.random.SeedSequence, optional
+        Seeds the noise stream.
+    history : int
+        Steps of measured output kept (at least ``delta / h`` of the controllers used).
+    """
+    x0 = plant.x0 if x0 is None else np.asarray(x0, float).ravel()
+    check(x0.shape == (plant.n_states,) and np.all(np.isfinite(x0)),
+          f"x0 = {x0!r}: must be a finite vector of length {plant.n_states}")
+    D = int(round(plant.delay / plant.h))
+    rng = np.random.default_rng(seed)
+    noise = rng.standard_normal(plant.n_outputs) * plant.measurement_noise
+    y0 = plant.output(x0) + noise
+    return LoopState(t=float(t0), x=x0.copy(), hx=np.tile(x0, (D + 1, 1)), hx_pos=0,
+                     hy=np.tile(y0, (max(history, 1) + 1, 1)), hy_pos=0, u=(),
+                     noise_y=noise, rng=rng)
+
+
+def _ensure_history(state: LoopState, d: int) -> LoopState:
+    """Grow the output ring to hold ``d`` steps (older entries repeat the oldest)."""
+    have = state.hy.shape[0] - 1
+    if d <= have:
+        return state
+    old = state.y_history(have)
+    new = np.vstack([np.tile(old[0], (d - have, 1)), old])
+    return replace(state, hy=new, hy_pos=d)
+
+
+@dataclass
+class Trajectory:
+    """A recorded closed-loop run.
+
+    Attributes
+    ----------
+    t : ndarray, shape (n,)
+    x : ndarray, shape (n, n_states)
+    y : ndarray, shape (n, n_outputs)
+        Measured outputs (noise included).
+    v : ndarray, shape (n, n_inputs)
+        Input applied to the plant (controller output plus exploration).
+    r : ndarray, shape (n, n_outputs)
+        Reference ``r(t)`` (``nan`` where there was none).
+    v_layers : ndarray, shape (n, n_layers, n_inputs)
+        Each reservoir layer's contribution (zeros for a training layer).
+    status : {"ok", "diverged"}
+    t_diverged : float or None
+    final_state : LoopState
+        Where a following phase continues.
+    phases : list of (str, float, float)
+        Labelled time spans, for figures.
+    steps_per_second : float
+        Integration steps per wall-clock second of the compiled loop.
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    v: np.ndarray
+    r: np.ndarray
+    v_layers: np.ndarray
+    status: str = "ok"
+    t_diverged: float | None = None
+    final_state: LoopState | None = None
+    phases: list = field(default_factory=list)
+    steps: int = 0
+    wall_seconds: float = 0.0
+
+    @property
+    def steps_per_second(self) -> float:
+        return self.steps / self.wall_seconds if self.wall_seconds > 0 else float("nan")
+
+    @property
+    def diverged(self) -> bool:
+        return self.status == "diverged"
+
+    def raise_if_diverged(self) -> "Trajectory":
+        if self.diverged:
+            raise DivergenceError("the closed loop diverged", self.t_diverged)
+        return self
+
+    def window(self, t0: float, t1: float | None = None) -> "Trajectory":
+        """The records with ``t0 <= t < t1``."""
+        t1 = np.inf if t1 is None else t1
+        sel = (self.t >= t0 - 1e-12) & (self.t < t1 - 1e-12)
+        return replace(self, t=self.t[sel], x=self.x[sel], y=self.y[sel], v=self.v[sel],
+                       r=self.r[sel], v_layers=self.v_layers[sel])
+
+    @staticmethod
+    def concatenate(parts: Sequence["Trajectory"]) -> "Trajectory":
+        """Join phases recorded one after another (layer columns padded with zeros)."""
+        L = max(p.v_layers.shape[1] for p in parts)
+
+        def pad(a):
+            out = np.zeros((a.shape[0], L, a.shape[2]))
+            out[:, : a.shape[1]] = a
+            return out
+
+        last = parts[-1]
+        bad = [p for p in parts if p.diverged]
+        return Trajectory(
+            t=np.concatenate([p.t for p in parts]), x=np.vstack([p.x for p in parts]),
+            y=np.vstack([p.y for p in parts]), v=np.vstack([p.v for p in parts]),
+            r=np.vstack([p.r for p in parts]),
+            v_layers=np.concatenate([pad(p.v_layers) for p in parts]),
+            status="diverged" if bad else "ok", t_diverged=bad[0].t_diverged if bad else None,
+            final_state=last.final_state, phases=[ph for p in parts for ph in p.phases],
+            steps=sum(p.steps for p in parts), wall_seconds=sum(p.wall_seconds for p in parts),
+        )
+
+
+@dataclass
+class _Layers:
+    """Reservoir layers flattened into the kernel's arrays."""
+
+    offs: np.ndarray
+    aoffs: np.ndarray
+    oofs: np.ndarray
+    Wa: np.ndarray
+    bias: np.ndarray
+    inv_c: np.ndarray
+    Wout: np.ndarray
+    mode: np.ndarray
+
+    @classmethod
+    def build(cls, layers, modes, n_inputs, n_outputs):
+        Ns = [lay.W.shape[0] for lay in layers]
+        offs = np.concatenate([[0], np.cumsum(Ns)]).astype(np.int64)
+        aoffs = np.concatenate([[0], np.cumsum([n * (n + 2 * n_outputs) for n in Ns])]).astype(np.int64)
+        oofs = np.concatenate([[0], np.cumsum([n * n_inputs for n in Ns])]).astype(np.int64)
+        cat = lambda arrs: np.ascontiguousarray(np.concatenate(arrs)) if arrs else np.zeros(0)  # noqa: E731
+        Wout = []
+        for lay, mode in zip(layers, modes):
+            w = getattr(lay, "W_out_", None)
+            Wout.append(np.zeros((n_inputs, lay.W.shape[0])) if (w is None or mode != 0) else w)
+        for lay in layers:
+            check(lay.W_in.shape == (lay.W.shape[0], 2 * n_outputs),
+                  f"reservoir input matrix has shape {lay.W_in.shape}; the plant needs "
+                  f"({lay.W.shape[0]}, {2 * n_outputs}) for its {n_outputs} outputs")
+        return cls(
+            offs=offs, aoffs=aoffs, oofs=oofs,
+            Wa=cat([np.hstack([lay.W, lay.W_in]).astype(float).ravel() for lay in layers]),
+            bias=cat([np.asarray(lay.b, float) for lay in layers]),
+            inv_c=np.array([1.0 / lay.c for lay in layers], float),
+            Wout=cat([np.asarray(w, float).ravel() for w in Wout]),
+            mode=np.asarray(list(modes), np.int64),
+        )
+
+
+class Tap:
+    """Interface of a training tap: exploration input in, training-layer states out.
+
+    A tap adds ``signal`` to the plant input and receives the state of the training
+    layer at every step point (see :class:`toolkit.rc.ExplorationTap`).
+    """
+
+    layer: Any  # the reservoir being trained (W, W_in, b, c)
+
+    def signal_half(self, k0: int, n: int) -> np.ndarray:  # pragma: no cover - interface
+        """Exploration input at the half steps ``k0 .. k0+n`` (shape ``(2n+1, l)``)."""
+        raise NotImplementedError
+
+    def consume(self, k0: int, features: np.ndarray) -> None:  # pragma: no cover - interface
+        """Receive the training layer's states at steps ``k0 .. k0+n-1``, shape ``(n, N)``."""
+        raise NotImplementedError
+
+
+def simulate(plant, controller=None, reference=None, *, duration: float, state: LoopState | None = None,
+             x0=None, tap: Tap | None = None, record_every: int = 1, seed=None,
+             progress: bool = False, label: str = "") -> Trajectory:
+    """Run the closed loop for ``duration`` time units.
+
+    Parameters
+    ----------
+    plant : Plant
+    controller : Controller, optional
+        ``None`` runs the plant free (or driven by the tap's exploration alone).
+    reference : Reference, array_like or callable, optional
+        ``r(t)``; needed when a controller is given.
+    duration : float
+        A multiple of ``plant.h``.
+    state : LoopState, optional
+        Continue from a previous phase (``trajectory.final_state``); otherwise start
+        at ``x0`` with a fresh noise stream from ``seed``.
+    tap : Tap, optional
+        A training tap: its layer runs in training mode (inputs ``y(t - delta)`` and
+        ``y(t)``), its exploration input is added to the plant input.
+    record_every : int
+        Record every this many steps.
+    progress : bool
+        Show a progress bar.
+
+    Returns
+    -------
+    Trajectory
+        With ``status == "diverged"`` and ``t_diverged`` if the plant or a reservoir
+        left the finite range; the records stop there.
+    """
+    check(isinstance(record_every, (int, np.integer)) and record_every >= 1,
+          f"record_every = {record_every!r}: must be a positive integer")
+    h = plant.h
+    n_total = steps_of(duration, h, "duration")
+    ref = as_reference(reference, plant.n_outputs) if reference is not None else None
+    if controller is not None and ref is None:
+        raise ConfigError("a controller needs a reference: give reference=")
+    compiled = getattr(controller, "compiled_layers", None) if controller is not None else None
+    layers = list(compiled()) if compiled is not None else []
+    delta = float(getattr(controller, "delta", 0.0) or 0.0) if compiled is not None else 0.0
+    if tap is not None:
+        delta_tap = tap.delta
+        check(not layers or abs(delta_tap - delta) < 1e-12,
+              f"training delta = {delta_tap} differs from the controller's delta = {delta}")
+        delta = delta_tap
+    d = max(steps_of(delta, h, "delta"), 1)
+    if state is None:
+        state = initial_state(plant, x0=x0, seed=seed, history=d)
+    else:
+        state = _ensure_history(state.copy(), d)
+    # reservoir states: the controller's layers first, then the training layer
+    all_layers = layers + ([tap.layer] if tap is not None else [])
+    modes = [0] * len(layers) + ([1] if tap is not None else [])
+    u_parts = list(state.u[: len(all_layers)])
+    for lay in all_layers[len(u_parts):]:
+        u_parts.append(np.zeros(lay.W.shape[0]))
+    pack = _Layers.build(all_layers, modes, plant.n_inputs, plant.n_outputs)
+    u = np.concatenate(u_parts) if u_parts else np.zeros(0)
+    sampled = controller is not None and compiled is None
+    if sampled:
+        check(controller.dt is not None and controller.dt > 0,
+              f"controller {type(controller).__name__} has no sample period dt")
+        n_hold = steps_of(controller.dt, h, f"{type(controller).__name__}.dt")
+        check(n_hold >= 1, f"controller dt = {controller.dt}: must be at least the step h = {h}")
+        cstate = getattr(state, "controller_state", None)
+        if cstate is None:
+            cstate = controller.reset(seed=None)
+    kernel = kernel_for(plant).run_chunk
+    p = plant.p
+    L = len(all_layers)
+    train_idx = L - 1 if tap is not None else -1
+    n_feat = tap.layer.W.shape[0] if tap is not None else 0
+    chunk = (n_hold if sampled else max(record_every, (CHUNK // record_every) * record_every))
+    nrec_total = -(-n_total // record_every)
+    rec_x = np.empty((nrec_total, plant.n_states))
+    rec_y = np.empty((nrec_total, plant.n_outputs))
+    rec_v = np.empty((nrec_total, plant.n_inputs))
+    rec_vl = np.zeros((nrec_total, L, plant.n_inputs))
+    rng = state.rng
+    sig_x = plant.process_noise * np.sqrt(h)
+    sig_y = plant.measurement_noise
+    noisy_x, noisy_y = bool(np.any(sig_x > 0)), bool(np.any(sig_y > 0))
+    x, hx, hy = state.x.copy(), state.hx.copy(), state.hy.copy()
+    hx_pos, hy_pos = state.hx_pos, state.hy_pos
+    noise_cur = state.noise_y.copy()
+    t0 = state.t
+    k = 0
+    rec = 0
+    status, t_div = "ok", None
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=n_total, desc=label or "simulate", unit="step", unit_scale=True, leave=False)
+    v_hold = np.zeros(plant.n_inputs)
+    wall = 0.0
+    zeros_x = np.zeros((chunk, plant.n_states))
+    while k < n_total:
+        n = min(chunk, n_total - k)
+        t_half = t0 + (k + np.arange(2 * n + 1) / 2.0) * h
+        r_half = ref(t_half + delta) if ref is not None else np.zeros((2 * n + 1, plant.n_outputs))
+        r_half = np.ascontiguousarray(r_half, dtype=float)
+        ve = tap.signal_half(k, n) if tap is not None else np.zeros((2 * n + 1, plant.n_inputs))
+        if sampled:
+            y_meas = plant.output(x) + noise_cur
+            v_hold, cstate = controller.step(cstate, t0 + k * h, y_meas, ref)
+            v_hold = np.asarray(v_hold, float).reshape(plant.n_inputs)
+            ve = ve + v_hold
+        ve = np.ascontiguousarray(ve, dtype=float)
+        noise_y = np.empty((n + 1, plant.n_outputs))
+        noise_y[0] = noise_cur
+        noise_y[1:] = rng.standard_normal((n, plant.n_outputs)) * sig_y if noisy_y else 0.0
+        noise_x = rng.standard_normal((n, plant.n_states)) * sig_x if noisy_x else zeros_x[:n]
+        feats = np.empty((n, n_feat))
+        tic = time.perf_counter()
+        code, kdone, hx_pos, hy_pos, nrec = kernel(
+            x, hx, hx_pos, hy, hy_pos, u, p, pack.offs, pack.aoffs, pack.oofs, pack.Wa, pack.bias, pack.inv_c, pack.Wout, pack.mode, train_idx, n, h, plant.bound,
+            r_half, ve, noise_y, noise_x, feats, k, record_every, rec_x[rec:], rec_y[rec:],
+            rec_v[rec:], rec_vl[rec:])
+        wall += time.perf_counter() - tic
+        noise_cur = noise_y[n]
+        if tap is not None:
+            tap.consume(k, feats[:kdone])
+        rec += nrec
+        if code != 0:
+            status, t_div = "diverged", t0 + (k + kdone + 1) * h
+            k += kdone + 1
+            break
+        k += n
+        if bar is not None:
+            bar.update(n)
+    if bar is not None:
+        bar.close()
+    t_rec = t0 + np.arange(rec) * record_every * h  # records fall on k = 0, re, 2 re, ...
+    r_rec = ref(t_rec) if ref is not None else np.full((rec, plant.n_outputs), np.nan)
+    # split the reservoir states back into layers
+    sizes = np.diff(pack.offs)
+    u_out = tuple(np.split(u, np.cumsum(sizes)[:-1])) if L else ()
+    final = LoopState(t=t0 + k * h, x=x, hx=hx, hx_pos=int(hx_pos), hy=hy, hy_pos=int(hy_pos),
+                      u=u_out, noise_y=noise_cur, rng=rng)
+    if sampled:
+        final.controller_state = cstate  # carried to a following phase with the same controller
+    return Trajectory(t=t_rec, x=rec_x[:rec], y=rec_y[:rec], v=rec_v[:rec], r=r_rec,
+                      v_layers=rec_vl[:rec], status=status, t_diverged=t_div, final_state=final,
+                      phases=[(label, t0, t0 + k * h)] if label else [], steps=k, wall_seconds=wall)
