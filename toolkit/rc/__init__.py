@@ -2,8 +2,10 @@
 
 from ._esn import DeepESNController, ESNController, ExplorationTap, FittedLayer, layer_report
 from ._exploration import exploration_signal
+from ._io import load_controller, save_controller
 from ._reservoir import Reservoir, ReservoirSpec
 from ._ridge import RidgeAccumulator
 
 __all__ = ["ReservoirSpec", "Reservoir", "exploration_signal", "RidgeAccumulator",
-           "ESNController", "DeepESNController", "ExplorationTap", "FittedLayer", "layer_report"]
+           "ESNController", "DeepESNController", "ExplorationTap", "FittedLayer", "layer_report",
+           "save_controller", "load_controller"]

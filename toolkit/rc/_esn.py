@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._errors import ConfigError, check
-from ..sim import LoopState, Tap, Trajectory, simulate, steps_of
+from ..sim import LoopState, Tap, Trajectory, initial_state, simulate, steps_of
 from ._exploration import exploration_signal
 from ._reservoir import Reservoir, ReservoirSpec
 from ._ridge import RidgeAccumulator
@@ -52,8 +52,9 @@ class ExplorationTap(Tap):
     """
 
     def __init__(self, layer: Reservoir, signal_half: np.ndarray, *, delta: float, h: float,
-                 T_init: float, T_train: float, accumulator: RidgeAccumulator):
+                 T_init: float, T_train: float, accumulator: RidgeAccumulator, keep_every: int = 0):
         self.layer, self._sig, self.delta = layer, signal_half, delta
+        self.keep_every, self.kept = keep_every, []
         self._d = steps_of(delta, h, "delta")
         self._k0, self._k1 = steps_of(T_init, h, "T_init"), steps_of(T_train, h, "T_train")
         self.acc = accumulator
@@ -64,6 +65,9 @@ class ExplorationTap(Tap):
 
     def consume(self, k0: int, features: np.ndarray) -> None:
         ks = k0 + np.arange(features.shape[0])
+        if self.keep_every:
+            keep = ks % self.keep_every == 0
+            self.kept.append((ks[keep], features[keep].astype(np.float32)))
         sel = (ks >= self._k0) & (ks < self._k1)
         if not np.any(sel):
             return
@@ -160,7 +164,8 @@ class ESNController:
 
     # -- training ------------------------------------------------------------------------
     def fit(self, plant, reference=None, *, previous=None, state: LoopState | None = None,
-            x0=None, record_every: int = 10, progress: bool = False) -> "ESNController":
+            x0=None, record_every: int = 10, progress: bool = False,
+            keep_states: bool = False) -> "ESNController":
         """Train on ``plant`` (optionally as already controlled by ``previous``).
 
         Parameters
@@ -174,6 +179,10 @@ class ESNController:
             Continue a running loop (the deep protocol); else start at ``x0``.
         record_every : int
             Decimation of the recorded training trajectory.
+        keep_states : bool
+            Keep the reservoir states at the recorded times (memory grows with
+            ``T_train``) to give :attr:`inversion_trace_`, the readout replayed over
+            the training data (paper Fig. 5a).
 
         Returns
         -------
@@ -192,7 +201,8 @@ class ESNController:
         folds = 5 if self.cv_betas is not None else 1
         acc = RidgeAccumulator(res.N, plant.n_inputs, folds=folds)
         tap = ExplorationTap(res, sig, delta=self.delta, h=h, T_init=self.T_init,
-                             T_train=self.T_train, accumulator=acc)
+                             T_train=self.T_train, accumulator=acc,
+                             keep_every=record_every if keep_states else 0)
         tic = time.perf_counter()
         traj = simulate(plant, previous, reference if previous is not None else None,
                         duration=self.T_train, state=state, x0=x0, tap=tap,
@@ -211,7 +221,14 @@ class ESNController:
         self.inversion_error_ = acc.nrmse(W_out)
         self.h_ = h
         self.training_ = traj
-        self.v_train_ = sig[::2]
+        if keep_states and tap.kept:
+            ks = np.concatenate([k for k, _ in tap.kept])
+            U = np.concatenate([f for _, f in tap.kept]).astype(float)
+            d = steps_of(self.delta, h, "delta")
+            ok = ks >= d
+            #: (t, v_train(t - delta), W_out u(t)) over the training phase
+            self.inversion_trace_ = (traj.t[0] + ks[ok] * h - self.delta,
+                                     sig[2 * (ks[ok] - d)], U[ok] @ W_out.T)
         return self
 
     def get_params(self) -> dict:
@@ -330,7 +347,8 @@ class DeepESNController:
         return _python_step(self.compiled_layers(), state, t, y, reference, self.delta, self.h_)
 
     def fit(self, plant, reference, *, x0=None, seed=None, record_every: int = 10,
-            progress: bool = False, on_layer=None) -> "DeepESNController":
+            progress: bool = False, on_layer=None, keep_states: bool = False,
+            final_control_time: float | None = None) -> "DeepESNController":
         """Run the layered protocol (paper Fig. 6) on ``plant`` towards ``reference``.
 
         Free run for ``free_time``; then for each layer: its exploration phase with
@@ -347,6 +365,11 @@ class DeepESNController:
             Measurement/process noise stream of the loop.
         on_layer : callable, optional
             Called as ``on_layer(i, row)`` after each layer's control phase.
+        keep_states : bool
+            Keep reservoir states for each layer's ``inversion_trace_``.
+        final_control_time : float, optional
+            Length of the last control phase (default ``control_time``); the last
+            layer's error is averaged over its final ``window``.
 
         Returns
         -------
@@ -356,18 +379,18 @@ class DeepESNController:
         """
         fitted, parts, self.report_ = [], [], []
         self.status_, self.t_diverged_ = "ok", None
-        traj = simulate(plant, None, None, duration=self.free_time, x0=x0, seed=seed,
-                        record_every=record_every, label="free",
-                        state=None) if self.free_time > 0 else None
-        state = traj.final_state if traj is not None else None
-        if traj is not None:
+        state = initial_state(plant, x0=x0, seed=seed, history=steps_of(self.delta, plant.h, "delta"))
+        if self.free_time > 0:
+            traj = simulate(plant, None, None, duration=self.free_time, state=state,
+                            record_every=record_every, label="free")
             parts.append(traj)
+            state = traj.final_state
         current = None
         for i, spec in enumerate(self.layers):
             layer = ESNController(**spec.get_params())
             try:
                 layer.fit(plant, reference, previous=current, state=state, x0=x0,
-                          record_every=record_every, progress=progress)
+                          record_every=record_every, progress=progress, keep_states=keep_states)
             except _TrainingDiverged as exc:
                 parts.append(exc.trajectory)
                 self._diverged(exc.trajectory)
@@ -376,12 +399,14 @@ class DeepESNController:
             fitted.append(layer)
             current = DeepESNController.from_fitted(fitted, control_time=self.control_time,
                                                     free_time=self.free_time, window=self.window)
-            ctrl = simulate(plant, current, reference, duration=self.control_time,
+            last = i == len(self.layers) - 1
+            duration = final_control_time if (last and final_control_time) else self.control_time
+            ctrl = simulate(plant, current, reference, duration=duration,
                             state=layer.training_.final_state, record_every=record_every,
                             progress=progress, label=f"control {i + 1}")
             parts.append(ctrl)
             state = ctrl.final_state
-            row = layer_report(i + 1, layer, ctrl.window(ctrl.t[-1] - self.window + 1e-12) if len(ctrl.t) else ctrl)
+            row = layer_report(i + 1, layer, ctrl.window(ctrl.final_state.t - self.window))
             if ctrl.diverged:
                 self._diverged(ctrl)
                 row.update(control_error=None, control_rms=None, control_max=None)

@@ -48,8 +48,9 @@ class LoopState:
         layer when one was added).
     noise_y : ndarray, shape (n_outputs,)
         Measurement noise of the current step.
-    rng : numpy.random.Generator
-        The noise stream.
+    rng_y, rng_x : numpy.random.Generator
+        The measurement and process noise streams (separate, so that a run split
+        into phases draws exactly the numbers of the unsplit run).
     """
 
     t: float
@@ -60,7 +61,8 @@ class LoopState:
     hy_pos: int
     u: tuple
     noise_y: np.ndarray
-    rng: np.random.Generator
+    rng_y: np.random.Generator
+    rng_x: np.random.Generator
 
     def copy(self) -> "LoopState":
         return replace(self, x=self.x.copy(), hx=self.hx.copy(), hy=self.hy.copy(),
@@ -91,12 +93,13 @@ def initial_state(plant, *, x0=None, seed=None, history: int = 1, t0: float = 0.
     check(x0.shape == (plant.n_states,) and np.all(np.isfinite(x0)),
           f"x0 = {x0!r}: must be a finite vector of length {plant.n_states}")
     D = int(round(plant.delay / plant.h))
-    rng = np.random.default_rng(seed)
-    noise = rng.standard_normal(plant.n_outputs) * plant.measurement_noise
+    ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
+    rng_y, rng_x = (np.random.default_rng(s) for s in ss.spawn(2))
+    noise = rng_y.standard_normal(plant.n_outputs) * plant.measurement_noise
     y0 = plant.output(x0) + noise
     return LoopState(t=float(t0), x=x0.copy(), hx=np.tile(x0, (D + 1, 1)), hx_pos=0,
                      hy=np.tile(y0, (max(history, 1) + 1, 1)), hy_pos=0, u=(),
-                     noise_y=noise, rng=rng)
+                     noise_y=noise, rng_y=rng_y, rng_x=rng_x)
 
 
 def _ensure_history(state: LoopState, d: int) -> LoopState:
@@ -249,7 +252,7 @@ class Tap:
 
 def simulate(plant, controller=None, reference=None, *, duration: float, state: LoopState | None = None,
              x0=None, tap: Tap | None = None, record_every: int = 1, seed=None,
-             progress: bool = False, label: str = "") -> Trajectory:
+             progress: bool = False, label: str = "", backend: str = "numba") -> Trajectory:
     """Run the closed loop for ``duration`` time units.
 
     Parameters
@@ -271,6 +274,9 @@ def simulate(plant, controller=None, reference=None, *, duration: float, state: 
         Record every this many steps.
     progress : bool
         Show a progress bar.
+    backend : {"numba", "numpy"}
+        The compiled kernel, or the plain per-step NumPy loop of the same
+        semantics (a reference for tests and benchmarks; much slower).
 
     Returns
     -------
@@ -315,7 +321,14 @@ def simulate(plant, controller=None, reference=None, *, duration: float, state: 
         cstate = getattr(state, "controller_state", None)
         if cstate is None:
             cstate = controller.reset(seed=None)
-    kernel = kernel_for(plant).run_chunk
+    if backend == "numba":
+        kernel = kernel_for(plant).run_chunk
+    elif backend == "numpy":
+        from ._numpy_loop import make_run_chunk
+
+        kernel = make_run_chunk(plant)
+    else:
+        raise ConfigError(f"backend = {backend!r}: choose 'numba' or 'numpy'")
     p = plant.p
     L = len(all_layers)
     train_idx = L - 1 if tap is not None else -1
@@ -326,7 +339,7 @@ def simulate(plant, controller=None, reference=None, *, duration: float, state: 
     rec_y = np.empty((nrec_total, plant.n_outputs))
     rec_v = np.empty((nrec_total, plant.n_inputs))
     rec_vl = np.zeros((nrec_total, L, plant.n_inputs))
-    rng = state.rng
+    rng_y, rng_x = state.rng_y, state.rng_x
     sig_x = plant.process_noise * np.sqrt(h)
     sig_y = plant.measurement_noise
     noisy_x, noisy_y = bool(np.any(sig_x > 0)), bool(np.any(sig_y > 0))
@@ -341,7 +354,8 @@ def simulate(plant, controller=None, reference=None, *, duration: float, state: 
     if progress:
         from tqdm.auto import tqdm
 
-        bar = tqdm(total=n_total, desc=label or "simulate", unit="step", unit_scale=True, leave=False)
+        bar = tqdm(total=n_total, desc=label or "simulate", unit="step", unit_scale=True,
+                   leave=False, disable=None if n_total > 50_000 else True)
     v_hold = np.zeros(plant.n_inputs)
     wall = 0.0
     zeros_x = np.zeros((chunk, plant.n_states))
@@ -359,8 +373,8 @@ def simulate(plant, controller=None, reference=None, *, duration: float, state: 
         ve = np.ascontiguousarray(ve, dtype=float)
         noise_y = np.empty((n + 1, plant.n_outputs))
         noise_y[0] = noise_cur
-        noise_y[1:] = rng.standard_normal((n, plant.n_outputs)) * sig_y if noisy_y else 0.0
-        noise_x = rng.standard_normal((n, plant.n_states)) * sig_x if noisy_x else zeros_x[:n]
+        noise_y[1:] = rng_y.standard_normal((n, plant.n_outputs)) * sig_y if noisy_y else 0.0
+        noise_x = rng_x.standard_normal((n, plant.n_states)) * sig_x if noisy_x else zeros_x[:n]
         feats = np.empty((n, n_feat))
         tic = time.perf_counter()
         code, kdone, hx_pos, hy_pos, nrec = kernel(
@@ -387,7 +401,7 @@ def simulate(plant, controller=None, reference=None, *, duration: float, state: 
     sizes = np.diff(pack.offs)
     u_out = tuple(np.split(u, np.cumsum(sizes)[:-1])) if L else ()
     final = LoopState(t=t0 + k * h, x=x, hx=hx, hx_pos=int(hx_pos), hy=hy, hy_pos=int(hy_pos),
-                      u=u_out, noise_y=noise_cur, rng=rng)
+                      u=u_out, noise_y=noise_cur, rng_y=rng_y, rng_x=rng_x)
     if sampled:
         final.controller_state = cstate  # carried to a following phase with the same controller
     return Trajectory(t=t_rec, x=rec_x[:rec], y=rec_y[:rec], v=rec_v[:rec], r=r_rec,

@@ -1,0 +1,345 @@
+"""Where trials run: in this process, in local worker processes, or on a Dask cluster.
+
+Every backend has ``capacity`` (how many trials it runs at once), ``run(payloads)``
+(a generator of outcomes in order of completion, with at most ``capacity`` trials in
+flight) and ``close(wait)``. A payload is plain data: ``{"trial_id", "preset",
+"overrides", "entropy", "spawn_key"}``; the trial's ``SeedSequence`` is rebuilt from
+it on the worker, so what a trial computes does not depend on where it runs.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import multiprocessing
+import os
+import pickle
+import secrets
+import socket
+import threading
+import time
+import traceback
+from collections import deque
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from datetime import datetime, timezone
+from pathlib import PurePath
+from typing import Any, Callable, Iterable, Iterator, Mapping
+
+import numpy as np
+
+from toolkit._errors import ConfigError, DivergenceError
+
+_MAX_ARRAY = 10_000  # larger arrays in a result are summarised, not stored
+_MAX_MESSAGE = 500
+
+
+def execute_trial(fn: Callable, payload: Mapping[str, Any]) -> dict:
+    """Run one trial on a worker and return its outcome; never raises for trial errors.
+
+    Parameters
+    ----------
+    fn : callable
+        ``fn(preset, *, seed, overrides) -> dict``.
+    payload : mapping
+        ``{"trial_id", "preset", "overrides", "entropy", "spawn_key"}``.
+
+    Returns
+    -------
+    dict
+        ``trial_id``, ``status`` (``"ok"``, ``"diverged"`` as reported by the result or
+        a :class:`~toolkit._errors.DivergenceError`, or ``"failed"``), ``message``,
+        ``result`` (JSON-ready, or None), ``traceback``, ``seconds``, ``started_at``,
+        ``finished_at``, ``host``, ``pid``.
+    """
+    started = _now()
+    t0 = time.perf_counter()
+    seed = np.random.SeedSequence(payload["entropy"], spawn_key=tuple(payload["spawn_key"]))
+    result, tb = None, None
+    try:
+        raw = fn(payload["preset"], seed=seed, overrides=copy.deepcopy(dict(payload["overrides"])))
+        if not isinstance(raw, Mapping):
+            raise TypeError(f"the trial function returned {type(raw).__name__}, expected a dict")
+        result = to_jsonable(raw)
+        status = str(result.get("status", "ok"))
+        message = "" if status == "ok" else one_line(result.get("message") or status)
+    except DivergenceError as exc:
+        status, message = "diverged", one_line(str(exc))
+    except Exception as exc:  # a failing trial is recorded, the sweep goes on
+        status, message, tb = "failed", one_line(f"{type(exc).__name__}: {exc}"), traceback.format_exc()
+    return {
+        "trial_id": payload["trial_id"], "status": status, "message": message,
+        "seconds": time.perf_counter() - t0, "started_at": started, "finished_at": _now(),
+        "host": socket.gethostname(), "pid": os.getpid(), "result": result, "traceback": tb,
+    }
+
+
+def failure(payload: Mapping[str, Any], message: str, exc: BaseException | None = None) -> dict:
+    """The outcome of a trial that did not come back from its worker."""
+    tb = "".join(traceback.format_exception(exc)) if exc is not None else None
+    return {
+        "trial_id": payload["trial_id"], "status": "failed", "message": one_line(message),
+        "seconds": None, "started_at": None, "finished_at": _now(), "host": None, "pid": None,
+        "result": None, "traceback": tb,
+    }
+
+
+def one_line(text: Any) -> str:
+    """``text`` on one line, at most 500 characters."""
+    text = " ".join(str(text).split())
+    return text if len(text) <= _MAX_MESSAGE else text[: _MAX_MESSAGE - 3] + "..."
+
+
+def _now() -> str:
+    return datetime.now(timezone.utc).isoformat(timespec="milliseconds")
+
+
+def to_jsonable(obj: Any, _depth: int = 0) -> Any:
+    """A JSON-ready copy of a trial result.
+
+    numpy scalars become Python numbers, small arrays lists, ``SeedSequence`` its
+    entropy and spawn key, dataclasses dicts, paths strings; arrays over 10,000
+    elements are replaced by ``{"omitted": "array", "shape", "dtype"}`` and any
+    other object by its ``repr``.
+    """
+    if _depth > 32:
+        return repr(obj)
+    if obj is None or isinstance(obj, (bool, int, str)):
+        return obj
+    if isinstance(obj, float):
+        return obj
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, np.floating):
+        return float(obj)
+    if isinstance(obj, Mapping):
+        return {str(k): to_jsonable(v, _depth + 1) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [to_jsonable(v, _depth + 1) for v in obj]
+    if isinstance(obj, np.ndarray):
+        if obj.size > _MAX_ARRAY:
+            return {"omitted": "array", "shape": list(obj.shape), "dtype": str(obj.dtype)}
+        return to_jsonable(obj.tolist(), _depth + 1)
+    if isinstance(obj, np.random.SeedSequence):
+        return {"entropy": obj.entropy, "spawn_key": list(obj.spawn_key)}
+    if isinstance(obj, PurePath):
+        return str(obj)
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        try:
+            return to_jsonable(dataclasses.asdict(obj), _depth + 1)
+        except Exception:  # noqa: BLE001 - fall back to repr below
+            pass
+    return one_line(repr(obj))
+
+
+# ----------------------------------------------------------------------------- backends
+
+
+class SerialBackend:
+    """Trials one after the other in this process (``workers=1``)."""
+
+    capacity = 1
+    description = "serial (this process)"
+
+    def __init__(self, fn: Callable):
+        self.fn = fn
+
+    def run(self, payloads: Iterable[Mapping]) -> Iterator[dict]:
+        """Yield the outcome of each payload in turn."""
+        for payload in payloads:
+            yield execute_trial(self.fn, payload)
+
+    def close(self, wait: bool = True) -> None:
+        """Nothing to release."""
+
+
+def watch_parent(parent_pid: int, period: float = 0.5) -> None:
+    """Worker initializer: exit when the sweep's process is gone (e.g. killed by SIGKILL).
+
+    A worker blocked on the pool's queue is not told when its parent dies; without
+    this it would linger forever.
+    """
+
+    def watch():
+        while os.getppid() == parent_pid:
+            time.sleep(period)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="desn-sweep-parent-watch", daemon=True).start()
+
+
+class ProcessBackend:
+    """Trials on ``workers`` local processes (``concurrent.futures``, spawn context).
+
+    A worker that dies (segfault, out of memory, ``os._exit``) breaks the pool; the pool
+    is then restarted and the trials that were in flight are rerun one at a time, so the
+    one that kills its worker is recorded as failed and the others run normally.
+    """
+
+    def __init__(self, fn: Callable, workers: int):
+        try:
+            pickle.dumps(fn)
+        except Exception as exc:  # noqa: BLE001 - any pickling failure
+            raise ConfigError(
+                f"trial: {fn!r} cannot be sent to worker processes ({exc}); define it at module level, or use workers=1"
+            ) from exc
+        self.fn = fn
+        self.capacity = int(workers)
+        self.description = f"{workers} local worker processes"
+        self._context = multiprocessing.get_context("spawn")
+        self._pool: ProcessPoolExecutor | None = None
+
+    def _ensure_pool(self) -> ProcessPoolExecutor:
+        if self._pool is None:
+            self._pool = ProcessPoolExecutor(max_workers=self.capacity, mp_context=self._context,
+                                             initializer=watch_parent, initargs=(os.getpid(),))
+        return self._pool
+
+    def _submit(self, payload, inflight) -> bool:
+        try:
+            future = self._ensure_pool().submit(execute_trial, self.fn, payload)
+        except BrokenProcessPool:
+            return False
+        inflight[future] = payload
+        return True
+
+    def _reset(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
+
+    def run(self, payloads: Iterable[Mapping]) -> Iterator[dict]:
+        """Yield outcomes as trials finish, at most ``capacity`` in flight."""
+        pending = deque(payloads)
+        suspects: deque = deque()  # in flight when a worker died: rerun alone
+        inflight: dict = {}
+        while pending or suspects or inflight:
+            source, limit = (suspects, 1) if suspects else (pending, self.capacity)
+            while source and len(inflight) < limit:
+                if not self._submit(source[0], inflight):
+                    break  # the pool broke since the last wait: its futures tell which trials
+                source.popleft()
+            if not inflight:
+                self._reset()
+                continue
+            done, _ = wait(inflight, return_when=FIRST_COMPLETED)
+            if any(isinstance(f.exception(), BrokenProcessPool) for f in done):
+                wait(inflight)  # a broken pool fails all its futures at once
+                done = set(inflight)
+            broken = []
+            for future in done:
+                payload = inflight.pop(future)
+                exc = future.exception()
+                if exc is None:
+                    yield future.result()
+                elif isinstance(exc, BrokenProcessPool):
+                    broken.append(payload)
+                else:
+                    yield failure(payload, f"{type(exc).__name__}: {exc}", exc)
+            if broken:
+                self._reset()
+                if len(broken) == 1:
+                    yield failure(broken[0], "the worker process running this trial died "
+                                             "(crash, out of memory or killed by a signal)")
+                else:
+                    suspects.extend(broken)
+
+    def close(self, wait: bool = True) -> None:
+        """Shut the pool down (``wait=False`` cancels what has not started)."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=wait, cancel_futures=True)
+            self._pool = None
+
+
+class DaskBackend:
+    """Trials on an existing Dask distributed cluster.
+
+    Parameters
+    ----------
+    fn : callable
+        The trial function; its module must be importable on the workers.
+    scheduler : str or distributed.Client
+        Scheduler address (``"tcp://host:8786"``) or a connected client.
+    """
+
+    def __init__(self, fn: Callable, scheduler):
+        try:
+            import distributed
+        except ImportError as exc:
+            raise ConfigError("scheduler: running on a Dask cluster needs dask[distributed]; "
+                              "install it with `pip install 'dask[distributed]'`") from exc
+        self.fn = fn
+        if isinstance(scheduler, distributed.Client):
+            self.client, self._own = scheduler, False
+        elif isinstance(scheduler, str):
+            try:
+                self.client = distributed.Client(scheduler, set_as_default=False)
+            except (OSError, TimeoutError, ValueError) as exc:
+                raise ConfigError(f"scheduler: cannot connect to the Dask scheduler at {scheduler!r} ({exc})") from exc
+            self._own = True
+        else:
+            raise ConfigError(f"scheduler: expected an address such as 'tcp://host:8786' or a distributed.Client, got {scheduler!r}")
+        threads = sum(self.client.nthreads().values())
+        if threads == 0:
+            try:
+                self.client.wait_for_workers(1, timeout=60)
+            except (TimeoutError, OSError) as exc:
+                self.close()
+                raise ConfigError(f"scheduler: the Dask cluster at {self.client.scheduler.address} has no workers") from exc
+            threads = sum(self.client.nthreads().values())
+        self.capacity = max(1, threads)
+        self.description = f"Dask cluster at {self.client.scheduler.address} ({threads} threads)"
+
+    def run(self, payloads: Iterable[Mapping]) -> Iterator[dict]:
+        """Yield outcomes as trials finish, at most twice the cluster's threads queued."""
+        from distributed import as_completed
+
+        source = iter(payloads)
+        by_key: dict = {}
+        futures = as_completed(loop=self.client.loop)
+
+        def submit() -> bool:
+            payload = next(source, None)
+            if payload is None:
+                return False
+            key = f"desn-trial-{payload['trial_id']}-{secrets.token_hex(4)}"
+            future = self.client.submit(execute_trial, self.fn, payload, key=key, pure=False, retries=0)
+            by_key[future.key] = (future, payload)
+            futures.add(future)
+            return True
+
+        for _ in range(2 * self.capacity):
+            if not submit():
+                break
+        try:
+            for future in futures:
+                _, payload = by_key.pop(future.key)
+                try:
+                    outcome = future.result()
+                except Exception as exc:  # noqa: BLE001 - e.g. KilledWorker: record and go on
+                    outcome = failure(payload, f"{type(exc).__name__}: {exc}", exc)
+                future.release()
+                submit()
+                yield outcome
+        finally:
+            if by_key:
+                self.client.cancel([f for f, _ in by_key.values()])
+
+    def close(self, wait: bool = True) -> None:
+        """Disconnect, if this backend opened the client."""
+        if self._own:
+            self.client.close()
+
+
+def make_backend(fn: Callable, workers: int, scheduler):
+    """The backend for ``workers`` local processes or a ``scheduler``."""
+    if scheduler is not None:
+        return DaskBackend(fn, scheduler)
+    if workers == 1:
+        return SerialBackend(fn)
+    return ProcessBackend(fn, workers)
+
+
+__all__ = ["DaskBackend", "ProcessBackend", "SerialBackend", "execute_trial", "make_backend", "to_jsonable"]

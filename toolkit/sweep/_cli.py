@@ -1,0 +1,145 @@
+"""The ``desn sweep`` command.
+
+``toolkit/cli.py`` wires it in with::
+
+    from toolkit.sweep._cli import add_parser
+    add_parser(subparsers)          # sets func=main_sweep on the sub-parser
+    ...
+    return args.func(args)
+
+and ``python -m toolkit.sweep FILE.toml ...`` runs the same command on its own.
+A :class:`~toolkit._errors.ConfigError` ends as one line on stderr and exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import os
+import sys
+from pathlib import Path
+
+from toolkit._errors import ConfigError
+
+from ._engine import run_sweep
+from ._spec import Registry, SweepSpec
+
+PROG = "desn sweep"
+DESCRIPTION = (
+    "Run a hyperparameter sweep described by a TOML file: a base preset, the hyperparameters to vary "
+    "(grid lists, ranges or random draws), the seeds and the metrics to keep. Each finished trial is "
+    "saved at once under OUT/trials/; rerunning the same command resumes, skipping finished trials. "
+    "Results: OUT/results.csv (one row per trial) and OUT/metadata.json."
+)
+
+
+def available_cores() -> int:
+    """CPU cores this process may use."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        return os.cpu_count() or 1
+
+
+def configure_parser(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """Add the arguments of ``desn sweep`` to ``parser``."""
+    parser.add_argument("file", type=Path, metavar="FILE.toml", help="the sweep description")
+    parser.add_argument("--out", type=Path, default=None, metavar="DIR",
+                        help="output directory (default: runs/sweeps/<FILE stem>)")
+    parser.add_argument("--workers", type=int, default=None, metavar="N",
+                        help=f"local worker processes (default: the available cores, here {available_cores()}); "
+                             "1 runs the trials in this process")
+    parser.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                        help="run the trials on an existing Dask cluster, e.g. tcp://10.0.0.5:8786")
+    parser.add_argument("--retry-failed", action="store_true", help="also rerun trials recorded as failed")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--trial", default=None, metavar="MODULE:FUNCTION",
+                        help="trial function to run instead of toolkit.presets.run_preset "
+                             "(custom studies, tests); called as f(preset, seed=..., overrides=...)")
+    parser.add_argument("--registry", default=None, metavar="MODULE:NAME",
+                        help="Registry of allowed presets, hyperparameters and metrics (default: toolkit.presets)")
+    return parser
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    """Add the ``sweep`` sub-command to an ``argparse`` sub-parsers object.
+
+    Parameters
+    ----------
+    subparsers : argparse._SubParsersAction
+        What ``parser.add_subparsers()`` returned.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+        The ``sweep`` parser, with ``func=main_sweep`` as default.
+    """
+    parser = subparsers.add_parser("sweep", help="run or resume a hyperparameter sweep from a TOML file",
+                                   description=DESCRIPTION)
+    configure_parser(parser)
+    parser.set_defaults(func=main_sweep)
+    return parser
+
+
+def _load(text: str, option: str):
+    module, sep, name = text.partition(":")
+    if not sep or not module or not name:
+        raise ConfigError(f"{option}: expected MODULE:NAME, got {text!r}")
+    try:
+        obj = importlib.import_module(module)
+    except ImportError as exc:
+        raise ConfigError(f"{option}: cannot import {module!r} ({exc})") from exc
+    for part in name.split("."):
+        try:
+            obj = getattr(obj, part)
+        except AttributeError:
+            raise ConfigError(f"{option}: module {module!r} has no {name!r}") from None
+    return obj
+
+
+def main_sweep(args: argparse.Namespace) -> int:
+    """Run ``desn sweep`` with parsed arguments.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        From a parser set up by :func:`add_parser`.
+
+    Returns
+    -------
+    int
+        0 on completion (failed or diverged trials included), 2 for a configuration
+        error (one line on stderr), 130 when interrupted.
+    """
+    try:
+        registry = _load(args.registry, "--registry") if args.registry else None
+        if registry is not None and not isinstance(registry, Registry):
+            raise ConfigError(f"--registry: {args.registry} is a {type(registry).__name__}, not a toolkit.sweep.Registry")
+        trial = _load(args.trial, "--trial") if args.trial else None
+        if args.scheduler is not None and args.workers is not None:
+            raise ConfigError("--workers: not used with --scheduler (the Dask cluster sets the parallelism); give one of the two")
+        spec = SweepSpec.from_toml(args.file, registry=registry)
+        out = args.out if args.out is not None else Path("runs") / "sweeps" / args.file.stem
+        workers = args.workers if args.workers is not None else available_cores()
+        result = run_sweep(spec, out, workers=workers, scheduler=args.scheduler, trial=trial,
+                           progress=not args.no_progress, retry_failed=args.retry_failed)
+    except ConfigError as exc:
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted; finished trials are kept, rerun the same command to resume", file=sys.stderr)
+        return 130
+    counts = ", ".join(f"{n} {status}" for status, n in result.counts.items() if n or status == "ok")
+    print(f"{spec.name}: {len(result.table)}/{result.n_trials} trials ({counts}); ran {result.ran}, "
+          f"skipped {result.skipped} already finished, in {result.wall_seconds:.1f} s")
+    if spec.objective and (best := result.best()) is not None:
+        point = ", ".join(f"{k}={best[k]}" for k in spec.parameters)
+        print(f"best {spec.objective} = {best[spec.objective]:.6g} ({point or 'base preset'}, seed index {best['seed_index']})")
+    print(f"results: {result.table_path}")
+    return 0
+
+
+def main(argv=None) -> int:
+    """Entry point of ``python -m toolkit.sweep``."""
+    parser = configure_parser(argparse.ArgumentParser(prog=PROG, description=DESCRIPTION))
+    return main_sweep(parser.parse_args(argv))

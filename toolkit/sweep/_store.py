@@ -1,0 +1,263 @@
+"""The output directory of a sweep.
+
+Layout::
+
+    OUT/
+      trials/<trial_id>.json   one file per finished trial, written as soon as it ends
+      results.csv              the tidy table, rebuilt from trials/ at the end of each run
+      metadata.json            spec, TOML text, package versions, git revision, runs, wall time
+      .lock                    held (flock) while a run is writing to OUT
+
+Every file is written to a temporary file in the same folder, flushed, ``fsync``-ed
+and moved into place with ``os.replace`` (atomic on POSIX and Windows), then the folder
+is ``fsync``-ed. A process killed at any instant therefore leaves each file either
+absent, or old, or complete; the only debris is a ``.*.tmp`` file, removed by the next
+run. JSON is written by Python's ``json`` module: non-finite floats appear as ``NaN``
+and ``Infinity`` (read back by ``json.loads``).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import platform
+import secrets
+import subprocess
+import sys
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any, Iterable, Mapping
+
+from toolkit._errors import ConfigError
+
+TRIAL_FORMAT = "desn-sweep-trial/1"
+SWEEP_FORMAT = "desn-sweep/1"
+
+_PACKAGES = ("desn-toolkit", "numpy", "scipy", "casadi", "control", "numba", "cvxpy", "tqdm",
+             "dask", "distributed", "optuna")
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` so that ``path`` is never seen half-written.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        Target file; its folder must exist.
+    text : str
+        The whole new content (UTF-8).
+    """
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
+    try:
+        with open(tmp, "w", encoding="utf-8", newline="") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+    _fsync_dir(path.parent)
+
+
+def _fsync_dir(folder: Path) -> None:
+    if os.name != "posix":  # pragma: no cover - directories cannot be opened on Windows
+        return
+    fd = os.open(folder, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+class Store:
+    """Reads and writes one sweep's output directory (see the module documentation).
+
+    Parameters
+    ----------
+    root : str or pathlib.Path
+        The output directory; created if missing.
+    """
+
+    def __init__(self, root):
+        self.root = Path(root)
+        self.trials_dir = self.root / "trials"
+        self.table_path = self.root / "results.csv"
+        self.metadata_path = self.root / "metadata.json"
+        self._lock_file = None
+
+    # -- lifecycle --------------------------------------------------------------------
+
+    @contextmanager
+    def open(self):
+        """Create the folders, take the lock and remove debris of killed runs.
+
+        Raises
+        ------
+        ConfigError
+            If another process is running a sweep in the same directory.
+        """
+        try:
+            self.trials_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise ConfigError(f"--out: cannot create {self.root} ({exc.strerror or exc})") from exc
+        lock = open(self.root / ".lock", "a+")
+        try:
+            try:
+                import fcntl
+            except ImportError:  # pragma: no cover - Windows: no advisory lock
+                fcntl = None
+            if fcntl is not None:
+                try:
+                    fcntl.flock(lock.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+                except BlockingIOError:
+                    raise ConfigError(f"--out: {self.root} is in use by another running sweep; "
+                                      f"wait for it or choose another directory") from None
+            for folder in (self.root, self.trials_dir):
+                for tmp in folder.glob(".*.tmp"):
+                    tmp.unlink(missing_ok=True)
+            yield self
+        finally:
+            lock.close()  # releases the flock
+
+    # -- trials -----------------------------------------------------------------------
+
+    def trial_path(self, trial_id: str) -> Path:
+        """Path of the file of trial ``trial_id``."""
+        return self.trials_dir / f"{trial_id}.json"
+
+    def write_trial(self, record: Mapping[str, Any]) -> None:
+        """Write one finished trial atomically."""
+        text = json.dumps(record, indent=1, sort_keys=False, default=str)
+        atomic_write_text(self.trial_path(record["trial_id"]), text + "\n")
+
+    def read_trial(self, trial_id: str) -> dict | None:
+        """The record of ``trial_id``, or ``None`` if absent or unreadable."""
+        return _read_json(self.trial_path(trial_id), expect_id=trial_id)
+
+    def finished(self) -> dict[str, dict]:
+        """All readable trial records in ``trials/``, by trial id."""
+        out = {}
+        for path in sorted(self.trials_dir.glob("*.json")):
+            record = _read_json(path, expect_id=path.stem)
+            if record is not None:
+                out[path.stem] = record
+        return out
+
+    # -- table and metadata -----------------------------------------------------------
+
+    def write_table(self, columns: Iterable[str], rows: Iterable[Mapping[str, Any]]) -> None:
+        """Write ``results.csv`` atomically: one row per trial."""
+        buffer = io.StringIO()
+        writer = csv.DictWriter(buffer, fieldnames=list(columns), lineterminator="\n")
+        writer.writeheader()
+        for row in rows:
+            writer.writerow({k: format_cell(v) for k, v in row.items()})
+        atomic_write_text(self.table_path, buffer.getvalue())
+
+    def read_metadata(self) -> dict | None:
+        """``metadata.json``, or ``None`` if absent or unreadable."""
+        return _read_json(self.metadata_path)
+
+    def write_metadata(self, metadata: Mapping[str, Any]) -> None:
+        """Write ``metadata.json`` atomically."""
+        atomic_write_text(self.metadata_path, json.dumps(metadata, indent=2, default=str) + "\n")
+
+
+def _read_json(path: Path, expect_id: str | None = None) -> dict | None:
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    if not isinstance(data, dict):
+        return None
+    if expect_id is not None and (data.get("format") != TRIAL_FORMAT or data.get("trial_id") != expect_id):
+        return None
+    return data
+
+
+def format_cell(value: Any) -> str:
+    """How a table value is written to CSV: ``""`` for None, JSON for lists, repr for floats."""
+    if value is None:
+        return ""
+    if isinstance(value, bool):
+        return str(int(value))
+    if isinstance(value, float):
+        return repr(value)  # shortest round-trip form; nan, inf, -inf
+    if isinstance(value, (list, tuple, dict)):
+        return json.dumps(value)
+    return str(value)
+
+
+def parse_cell(text: str) -> Any:
+    """Inverse of :func:`format_cell` for a numeric or list column."""
+    if text == "":
+        return None
+    if text[:1] in "[{":
+        return json.loads(text)
+    try:
+        return int(text)
+    except ValueError:
+        pass
+    try:
+        return float(text)
+    except ValueError:
+        return text
+
+
+def read_table(path: Path, text_columns=("trial_id", "status", "message")) -> tuple[list[str], list[dict]]:
+    """Read ``results.csv`` back, with numbers and lists parsed (text columns kept)."""
+    with open(path, encoding="utf-8", newline="") as f:
+        reader = csv.DictReader(f)
+        rows = [{k: (v if k in text_columns else parse_cell(v)) for k, v in row.items()} for row in reader]
+        return list(reader.fieldnames or []), rows
+
+
+# ----------------------------------------------------------------------------- provenance
+
+
+def package_versions() -> dict[str, str | None]:
+    """Installed versions of the packages a sweep result depends on (None if absent)."""
+    from importlib import metadata
+
+    out = {"python": platform.python_version()}
+    for name in _PACKAGES:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = None
+    return out
+
+
+def git_revision(folder: Path | None = None) -> dict[str, Any]:
+    """``{"revision": sha or None, "dirty": bool or None}`` of the toolkit's checkout."""
+    folder = Path(folder) if folder is not None else Path(__file__).resolve().parent
+    info: dict[str, Any] = {"revision": None, "dirty": None}
+    try:
+        rev = subprocess.run(["git", "-C", str(folder), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10)
+        if rev.returncode == 0:
+            info["revision"] = rev.stdout.strip()
+        status = subprocess.run(["git", "-C", str(folder), "status", "--porcelain", "--untracked-files=no"],
+                                capture_output=True, text=True, timeout=10)
+        if status.returncode == 0:
+            info["dirty"] = bool(status.stdout.strip())
+    except (OSError, subprocess.SubprocessError):
+        pass
+    return info
+
+
+def environment() -> dict[str, Any]:
+    """Versions, git revision, host and platform, for ``metadata.json``."""
+    return {
+        "packages": package_versions(),
+        "git": git_revision(),
+        "platform": platform.platform(),
+        "host": platform.node(),
+        "executable": sys.executable,
+    }
