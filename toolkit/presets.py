@@ -18,7 +18,7 @@ import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Mapping
+from typing import Callable, Mapping
 
 import numpy as np
 
@@ -47,6 +47,9 @@ HYPERPARAMETERS: dict[str, tuple[type, str]] = {
     "layers": (int, "number of reservoir layers (>= 1)"),
 }
 _SHARED_ONLY = ("delta", "layers")
+#: a run "controls" the plant when its final control error is below this fraction of
+#: the uncontrolled error (the free plant's mean distance from the reference)
+CONTROLLED_FRACTION = 0.05
 _SPEC_KEYS = ("N", "rho", "k", "sigma", "b_mean", "b_max", "c")
 
 
@@ -81,6 +84,9 @@ class PresetConfig:
     final_control_time: float | None = None
     record_every: int = 10
     paper: Mapping = field(default_factory=dict)
+    #: optional custom experiment ``runner(config, *, seed, out, progress, figures,
+    #: on_layer) -> dict`` for presets whose protocol is not the layered one
+    runner: Callable | None = None
 
     def with_overrides(self, overrides: Mapping) -> "PresetConfig":
         """A copy with ``--set`` overrides applied and validated (see :func:`parse_overrides`)."""
@@ -187,9 +193,6 @@ PRESETS: dict[str, PresetConfig] = {
         paper={"uncontrolled_error": 0.19}),
 }
 
-TASKS = ("lorenz-uss", "lorenz-ellipse", "mg-uss")
-
-
 def _lorenz_ellipse(plant) -> Ellipse:
     """Least-squares ellipse through a free Lorenz segment orbiting the positive USS.
 
@@ -212,26 +215,48 @@ def _lorenz_ellipse(plant) -> Ellipse:
     return Ellipse.fit(t[seg], y[seg])
 
 
+def _task_lorenz_uss():
+    nominal = Lorenz63()
+    return nominal, Constant(nominal.positive_uss().y)
+
+
+def _task_lorenz_ellipse():
+    nominal = Lorenz63()
+    return nominal, _lorenz_ellipse(nominal)
+
+
+def _task_mg_uss():
+    return MackeyGlass(), Constant([1.0])
+
+
+#: task name -> builder of ``(nominal plant, reference)``; extend with :func:`register_task`
+TASK_BUILDERS: dict[str, Callable] = {
+    "lorenz-uss": _task_lorenz_uss,
+    "lorenz-ellipse": _task_lorenz_ellipse,
+    "mg-uss": _task_mg_uss,
+}
+
+
+def register_task(name: str, builder: Callable) -> None:
+    """Add a task: ``builder() -> (nominal plant, reference)``."""
+    TASK_BUILDERS[name] = builder
+
+
 def task(name: str, plant=None):
     """The plant and reference of a task: ``(plant, reference)``.
 
     Parameters
     ----------
-    name : {"lorenz-uss", "lorenz-ellipse", "mg-uss"}
+    name : str
+        A key of :data:`TASK_BUILDERS` (``lorenz-uss``, ``lorenz-ellipse``, ``mg-uss``...).
     plant : Plant, optional
         A plant to use instead of the nominal one (e.g. with mismatched parameters);
         the reference is computed from the nominal plant.
     """
-    if name == "lorenz-uss":
-        nominal = Lorenz63()
-        return plant or nominal, Constant(nominal.positive_uss().y)
-    if name == "lorenz-ellipse":
-        nominal = Lorenz63()
-        return plant or nominal, _lorenz_ellipse(nominal)
-    if name == "mg-uss":
-        nominal = MackeyGlass()
-        return plant or nominal, Constant([1.0])
-    raise ConfigError(f"unknown task {name!r}; choose from {', '.join(TASKS)}")
+    if name not in TASK_BUILDERS:
+        raise ConfigError(f"unknown task {name!r}; choose from {', '.join(TASK_BUILDERS)}")
+    nominal, reference = TASK_BUILDERS[name]()
+    return (plant or nominal), reference
 
 
 def get_preset(name: str) -> PresetConfig:
@@ -316,10 +341,16 @@ def run_preset(preset: str | PresetConfig, *, seed=0, overrides: Mapping | None 
     -------
     dict
         ``{"preset", "seed", "status", "t_diverged", "config", "layers": [...],
-        "uncontrolled_error", "sim_steps_per_second", "paper", "wall_seconds"}``;
+        "uncontrolled_error", "controlled", "sim_steps_per_second", "paper",
+        "wall_seconds"}``; ``controlled`` is true when the final control error is below
+        :data:`CONTROLLED_FRACTION` of the uncontrolled error;
         a quantity that could not be computed (after a divergence) is ``None``.
     """
     tic = time.perf_counter()
+    base = get_preset(preset) if isinstance(preset, str) else preset
+    if base.runner is not None:
+        return base.runner(base.with_overrides(overrides or {}), seed=seed, out=out,
+                           progress=progress, figures=figures, on_layer=on_layer)
     config, plant, reference, ctrl, noise_seed = build(preset, seed=seed, overrides=overrides)
     ctrl.fit(plant, reference, seed=noise_seed, record_every=config.record_every,
              progress=progress, on_layer=on_layer, keep_states=figures and out is not None,
@@ -340,6 +371,9 @@ def run_preset(preset: str | PresetConfig, *, seed=0, overrides: Mapping | None 
         "sim_steps_per_second": hist.steps_per_second if hist.steps else None,
         "paper": dict(config.paper),
     }
+    last_err = ctrl.report_[-1]["control_error"] if ctrl.report_ else None
+    result["controlled"] = bool(ctrl.status_ == "ok" and last_err is not None
+                                and last_err < CONTROLLED_FRACTION * result["uncontrolled_error"])
     if ctrl.status_ == "ok" and len(ctrl.report_) > 1:
         first, last = ctrl.report_[0]["control_error"], ctrl.report_[-1]["control_error"]
         result["last_over_first"] = (last / first) if first and last is not None else None

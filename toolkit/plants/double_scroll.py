@@ -65,12 +65,13 @@ class DoubleScroll(Plant):
     actuated : sequence of {"v1", "v2", "v3"}, default ("v1",)
         Inputs present: currents into the V1 and V2 nodes, voltage across the inductor.
     observed : sequence of {"V1", "V2", "I"}, default ("V1", "V2")
-    h : float, default 1e-8
-        Integration step of the analogue world (10 ns; the orbit time is ~24 us).
+    h : float, default 1e-7
+        Integration step of the analogue world (0.1 us: ten RK4 steps per 1 MHz clock
+        tick, about 240 per orbit of ~24 us).
     """
 
     def __init__(self, params: DoubleScrollParams | None = None, *, actuated=("v1",),
-                 observed=("V1", "V2"), h: float = 1e-8, x0=(0.1, 0.0, 0.0),
+                 observed=("V1", "V2"), h: float = 1e-7, x0=(0.1, 0.0, 0.0),
                  process_noise=0.0, measurement_noise=0.0):
         actuated, observed = tuple(actuated), tuple(observed)
         check(len(actuated) > 0 and set(actuated) <= set(_INPUTS) and

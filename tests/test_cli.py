@@ -1,0 +1,97 @@
+import json
+import subprocess
+import sys
+
+import pytest
+
+from toolkit.cli import main
+
+
+def _run_cli(args, tmp_path):
+    return subprocess.run([sys.executable, "-m", "toolkit.cli", *args], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=600)
+
+
+def test_desn_run_end_to_end(tmp_path):
+    out = tmp_path / "mg"
+    proc = _run_cli(["run", "mg-uss", "--seed", "3", "--out", str(out), "--quiet",
+                     "--set", "T_train=400", "--set", "N=60"], tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert "layer" in proc.stdout and "control err" in proc.stdout
+    result = json.loads((out / "result.json").read_text())
+    assert set(result) >= {"preset", "seed", "status", "config", "layers", "uncontrolled_error",
+                           "sim_steps_per_second"}
+    assert result["preset"] == "mg-uss" and result["seed"] == 3 and result["status"] == "ok"
+    assert result["config"]["N"] == 60 and result["config"]["T_train"] == 400.0
+    row = result["layers"][0]
+    assert set(row) >= {"layer", "nodes", "inversion_error", "control_error", "control_rms",
+                        "control_max", "train_seconds"}
+    assert row["nodes"] == 60
+    for name in ("inversion.png", "trajectory.png"):
+        assert (out / name).stat().st_size > 10_000
+
+
+def test_same_seed_same_result(tmp_path):
+    a = main(["run", "mg-uss", "--seed", "5", "--out", str(tmp_path / "a"), "--quiet",
+              "--no-figures", "--set", "T_train=300"])
+    b = main(["run", "mg-uss", "--seed", "5", "--out", str(tmp_path / "b"), "--quiet",
+              "--no-figures", "--set", "T_train=300"])
+    assert a == b == 0
+    ra = json.loads((tmp_path / "a" / "result.json").read_text())
+    rb = json.loads((tmp_path / "b" / "result.json").read_text())
+    assert ra["layers"][0]["control_error"] == rb["layers"][0]["control_error"]
+    assert ra["layers"][0]["inversion_error"] == rb["layers"][0]["inversion_error"]
+
+
+@pytest.mark.parametrize("setting, words", [
+    ("N=0", ["N = 0", ">= 1"]),
+    ("rho=0", ["rho = 0", "> 0"]),
+    ("rho=-2", ["rho = -2", "> 0"]),
+    ("k=500", ["k = 500", "k <= N"]),
+    ("c=0", ["c = 0", "> 0"]),
+    ("beta=-1e-3", ["beta = -0.001", ">= 0"]),
+    ("delta=0.65", ["delta = 0.65", "multiple of the step"]),
+    ("foo=1", ["foo", "allowed"]),
+    ("N=abc", ["N = 'abc'", "integer"]),
+    ("layers=0", ["layers = 0", ">= 1"]),
+    ("N", ["NAME=VALUE"]),
+])
+def test_bad_input_is_one_line_and_exit_2(setting, words, tmp_path, capsys):
+    code = main(["run", "mg-uss", "--out", str(tmp_path), "--quiet", "--set", setting])
+    err = capsys.readouterr().err.strip()
+    assert code == 2
+    assert len(err.splitlines()) == 1, err
+    for w in words:
+        assert w in err, err
+    assert not (tmp_path / "result.json").exists()
+
+
+def test_bad_input_has_no_traceback(tmp_path):
+    proc = _run_cli(["run", "lorenz-deep", "--set", "k=60"], tmp_path)
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr
+    assert proc.stderr.strip().startswith("desn: error: k = 60")
+
+
+def test_unknown_preset(capsys):
+    assert main(["run", "lorenz-nope"]) == 2
+    assert "unknown preset 'lorenz-nope'" in capsys.readouterr().err
+
+
+def test_diverging_run_writes_status_and_time(tmp_path):
+    out = tmp_path / "div"
+    code = main(["run", "mg-uss", "--out", str(out), "--quiet", "--no-figures",
+                 "--set", "p=1e5", "--set", "T_train=300"])
+    assert code == 0
+    text = (out / "result.json").read_text()
+    assert "NaN" not in text and "Infinity" not in text
+    result = json.loads(text)
+    assert result["status"] == "diverged"
+    assert 0 < result["t_diverged"] <= 300
+
+
+def test_list(capsys):
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out
+    for name in ("lorenz-uss", "lorenz-deep", "lorenz-ellipse", "mg-uss"):
+        assert name in out
