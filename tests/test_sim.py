@@ -76,24 +76,32 @@ def test_compiled_training_tap_equals_numpy_loop():
 
 
 def test_python_protocol_step_tracks_compiled_path():
-    # the sampled python step (reservoir RK4 with y held over h) differs from the joint
-    # RK4 integration only at O(h): both stay close over a short run
-    L, ctrl = _small_controller()
-    r = Constant(L.positive_uss().y)
-    start = simulate(L, None, None, duration=3.0).final_state
+    # The sampled python step (reservoir RK4 with y held over h, input held: ZOH)
+    # differs from the joint RK4 integration at O(h). From a perturbed start on the
+    # controlled Lorenz plant both paths return to the same fixed point.
+    # (On Mackey-Glass at h = 0.1 the ZOH loop is unstable: the learned controller is
+    # high-gain, and half a step of delay at h/c = 0.17 is enough.)
+    from toolkit.presets import build
+
+    config, plant, ref, ctrl, noise = build("lorenz-deep", seed=4, overrides={"layers": 2})
+    ctrl.fit(plant, ref, seed=noise, record_every=10)
+    start = ctrl.history_.final_state.copy()
+    start.x[0] += 0.5
 
     class Sampled:
-        n_inputs, n_outputs, dt, needs = 3, 3, L.h, "data only"
+        n_inputs, n_outputs, dt, needs = 3, 3, plant.h, "data only"
 
         def reset(self, seed=None):
-            return ctrl.reset(seed)
+            return start.u
 
         def step(self, state, t, y, reference):
             return ctrl.step(state, t, y, reference)
 
-    a = simulate(L, ctrl, r, duration=0.05, state=start.copy())
-    b = simulate(L, Sampled(), r, duration=0.05, state=start.copy())
-    assert np.max(np.abs(a.x - b.x)) < 0.05 * np.max(np.abs(a.x))
+    a = simulate(plant, ctrl, ref, duration=3.0, state=start.copy())
+    b = simulate(plant, Sampled(), ref, duration=3.0, state=start.copy())
+    assert np.max(np.abs(a.x - b.x)) < 0.05
+    fixed = np.linalg.norm(a.y[-1] - a.r[-1])
+    assert np.linalg.norm(b.y[-1] - b.r[-1]) == pytest.approx(fixed, abs=1e-3)
 
 
 def test_divergence_is_reported_with_time():

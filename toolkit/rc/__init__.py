@@ -1,11 +1,11 @@
 """Reservoirs, exploration input, ridge regression, single-layer and deep ESN controllers."""
 
 from ._esn import DeepESNController, ESNController, ExplorationTap, FittedLayer, layer_report
-from ._exploration import exploration_signal
+from ._exploration import ExplorationInput, exploration_signal
 from ._io import load_controller, save_controller
 from ._reservoir import Reservoir, ReservoirSpec
 from ._ridge import RidgeAccumulator
 
-__all__ = ["ReservoirSpec", "Reservoir", "exploration_signal", "RidgeAccumulator",
+__all__ = ["ReservoirSpec", "Reservoir", "exploration_signal", "ExplorationInput", "RidgeAccumulator",
            "ESNController", "DeepESNController", "ExplorationTap", "FittedLayer", "layer_report",
            "save_controller", "load_controller"]

@@ -18,7 +18,7 @@ import numpy as np
 
 from .._errors import ConfigError, check
 from ..sim import LoopState, Tap, Trajectory, initial_state, simulate, steps_of
-from ._exploration import exploration_signal
+from ._exploration import ExplorationInput
 from ._reservoir import Reservoir, ReservoirSpec
 from ._ridge import RidgeAccumulator
 
@@ -49,11 +49,22 @@ class ExplorationTap(Tap):
 
     Sample ``k`` (time ``t_k = k h`` from the start of the phase) pairs the layer state
     ``u(t_k)`` with the target ``v_train(t_k - delta)``, for ``T_init <= t_k < T_train``.
+
+    Parameters
+    ----------
+    layer : Reservoir
+    signal : callable or ndarray
+        ``v_train(t)`` with ``t`` measured from the start of the phase (e.g. an
+        :class:`~toolkit.rc.ExplorationInput`), or its samples at the half steps
+        ``t = j h / 2`` as an array of shape ``(2 n + 1, l)``.
     """
 
-    def __init__(self, layer: Reservoir, signal_half: np.ndarray, *, delta: float, h: float,
+    def __init__(self, layer: Reservoir, signal, *, delta: float, h: float,
                  T_init: float, T_train: float, accumulator: RidgeAccumulator, keep_every: int = 0):
-        self.layer, self._sig, self.delta = layer, signal_half, delta
+        if not callable(signal):
+            samples = np.asarray(signal, float)
+            signal = lambda t: samples[np.rint(np.asarray(t) * 2 / h).astype(int)]  # noqa: E731
+        self.layer, self._sig, self.delta, self._h = layer, signal, delta, h
         self.keep_every, self.kept = keep_every, []
         self._d = steps_of(delta, h, "delta")
         self._k0, self._k1 = steps_of(T_init, h, "T_init"), steps_of(T_train, h, "T_train")
@@ -61,7 +72,11 @@ class ExplorationTap(Tap):
         self._fold_len = max(1, -(-(self._k1 - self._k0) // accumulator.folds))
 
     def signal_half(self, k0: int, n: int) -> np.ndarray:
-        return self._sig[2 * k0: 2 * (k0 + n) + 1]
+        return self._sig((k0 + np.arange(2 * n + 1) / 2.0) * self._h)
+
+    def target(self, ks: np.ndarray) -> np.ndarray:
+        """``v_train(t_k - delta)`` for steps ``ks``."""
+        return self._sig((ks - self._d) * self._h)
 
     def consume(self, k0: int, features: np.ndarray) -> None:
         ks = k0 + np.arange(features.shape[0])
@@ -71,13 +86,15 @@ class ExplorationTap(Tap):
         sel = (ks >= self._k0) & (ks < self._k1)
         if not np.any(sel):
             return
-        ks = ks[sel]
-        U = features[sel]
-        V = self._sig[2 * (ks - self._d)]
+        if sel.all():
+            U = features  # a view: no copy of the chunk
+        else:
+            ks, U = ks[sel], features[sel]
+        V = self.target(ks)
         folds = np.minimum((ks - self._k0) // self._fold_len, self.acc.folds - 1)
-        for f in np.unique(folds):
-            m = folds == f
-            self.acc.add(U[m], V[m], int(f))
+        edges = np.flatnonzero(np.diff(folds)) + 1  # folds are contiguous: slice, don't copy
+        for a, b in zip(np.r_[0, edges], np.r_[edges, len(folds)]):
+            self.acc.add(U[a:b], V[a:b], int(folds[a]))
 
 
 class ESNController:
@@ -191,13 +208,13 @@ class ESNController:
         self.validate()
         h = plant.h
         steps_of(self.delta, h, "delta")
-        n = steps_of(self.T_train, h, "T_train")
+        steps_of(self.T_train, h, "T_train")
         steps_of(self.T_init, h, "T_init")
         ss = self.seed if isinstance(self.seed, np.random.SeedSequence) else np.random.SeedSequence(self.seed)
         s_res, s_exp, s_noise = ss.spawn(3)
         res = Reservoir.generate(self.reservoir, plant.n_outputs, s_res)
-        sig = exploration_signal(2 * n + 1, h / 2, self.lam, self.p, plant.n_inputs,
-                                 np.random.default_rng(s_exp))
+        sig = ExplorationInput(self.T_train, self.lam, self.p, plant.n_inputs,
+                               np.random.default_rng(s_exp))
         folds = 5 if self.cv_betas is not None else 1
         acc = RidgeAccumulator(res.N, plant.n_inputs, folds=folds)
         tap = ExplorationTap(res, sig, delta=self.delta, h=h, T_init=self.T_init,
@@ -228,7 +245,7 @@ class ESNController:
             ok = ks >= d
             #: (t, v_train(t - delta), W_out u(t)) over the training phase
             self.inversion_trace_ = (traj.t[0] + ks[ok] * h - self.delta,
-                                     sig[2 * (ks[ok] - d)], U[ok] @ W_out.T)
+                                     tap.target(ks[ok]), U[ok] @ W_out.T)
         return self
 
     def get_params(self) -> dict:

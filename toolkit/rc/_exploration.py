@@ -44,3 +44,47 @@ def exploration_signal(n: int, dt: float, lam: float, p: float, n_inputs: int, r
     peak = np.max(np.abs(sig), axis=0)
     peak[peak == 0] = 1.0
     return sig * (p / peak)
+
+
+class ExplorationInput:
+    """A band-limited exploration input ``v_train(t)`` over ``[0, duration]``, evaluable anywhere.
+
+    The signal of :func:`exploration_signal` is drawn on a coarse grid of
+    ``samples_per_lambda`` points per ``lambda`` (at least 8 per period of the
+    cut-off frequency, well above Nyquist) and evaluated between grid points by a
+    cubic spline. Memory is therefore ``O(duration / lambda)``, independent of the
+    integration step, and training memory stays flat in ``T_train``.
+
+    Parameters
+    ----------
+    duration : float
+    lam, p : float
+        See :func:`exploration_signal`.
+    n_inputs : int
+    rng : numpy.random.Generator
+    samples_per_lambda : int, default 16
+    max_dt : float, optional
+        Upper bound on the grid spacing (use the integration step ``h / 2`` to sample
+        no coarser than the simulator; for slow plants the grid is then finer).
+    """
+
+    def __init__(self, duration: float, lam: float, p: float, n_inputs: int, rng, *,
+                 samples_per_lambda: int = 16, max_dt: float | None = None):
+        from scipy.interpolate import CubicSpline
+
+        check(samples_per_lambda >= 4, f"samples_per_lambda = {samples_per_lambda!r}: must be >= 4")
+        dt = lam / samples_per_lambda
+        if max_dt is not None:
+            dt = min(dt, max_dt)
+        n = int(np.ceil(duration / dt)) + 4
+        self.t = np.arange(n) * dt
+        self.samples = exploration_signal(n, dt, lam, p, n_inputs, rng)
+        self._spline = CubicSpline(self.t, self.samples, axis=0)
+        self.duration = duration
+
+    def __call__(self, t) -> np.ndarray:
+        """``v_train`` at times ``t`` (shape ``(n,)`` -> ``(n, l)``); zero outside ``[0, duration]``."""
+        t = np.asarray(t, float)
+        out = self._spline(np.clip(t, 0.0, self.t[-1]))
+        out[(t < 0) | (t > self.duration)] = 0.0
+        return out

@@ -194,9 +194,17 @@ class Trajectory:
         )
 
 
+PAD = 8  # node counts are padded to a multiple of this: full SIMD rows in the kernel
+
+
 @dataclass
 class _Layers:
-    """Reservoir layers flattened into the kernel's arrays."""
+    """Reservoir layers flattened into the kernel's arrays.
+
+    Each layer of ``N`` nodes is stored with ``ceil(N / PAD) * PAD`` nodes: the extra
+    nodes have zero weights, bias and readout, so they stay exactly at zero, and every
+    row of the matrix-vector product is a whole number of SIMD registers.
+    """
 
     offs: np.ndarray
     aoffs: np.ndarray
@@ -206,30 +214,46 @@ class _Layers:
     inv_c: np.ndarray
     Wout: np.ndarray
     mode: np.ndarray
+    sizes: tuple  # the real node counts
 
     @classmethod
     def build(cls, layers, modes, n_inputs, n_outputs):
-        Ns = [lay.W.shape[0] for lay in layers]
-        offs = np.concatenate([[0], np.cumsum(Ns)]).astype(np.int64)
-        aoffs = np.concatenate([[0], np.cumsum([n * (n + 2 * n_outputs) for n in Ns])]).astype(np.int64)
-        oofs = np.concatenate([[0], np.cumsum([n * n_inputs for n in Ns])]).astype(np.int64)
-        cat = lambda arrs: np.ascontiguousarray(np.concatenate(arrs)) if arrs else np.zeros(0)  # noqa: E731
-        Wout = []
-        for lay, mode in zip(layers, modes):
-            w = getattr(lay, "W_out_", None)
-            Wout.append(np.zeros((n_inputs, lay.W.shape[0])) if (w is None or mode != 0) else w)
+        m = n_outputs
         for lay in layers:
-            check(lay.W_in.shape == (lay.W.shape[0], 2 * n_outputs),
+            check(lay.W_in.shape == (lay.W.shape[0], 2 * m),
                   f"reservoir input matrix has shape {lay.W_in.shape}; the plant needs "
-                  f"({lay.W.shape[0]}, {2 * n_outputs}) for its {n_outputs} outputs")
-        return cls(
-            offs=offs, aoffs=aoffs, oofs=oofs,
-            Wa=cat([np.hstack([lay.W, lay.W_in]).astype(float).ravel() for lay in layers]),
-            bias=cat([np.asarray(lay.b, float) for lay in layers]),
-            inv_c=np.array([1.0 / lay.c for lay in layers], float),
-            Wout=cat([np.asarray(w, float).ravel() for w in Wout]),
-            mode=np.asarray(list(modes), np.int64),
-        )
+                  f"({lay.W.shape[0]}, {2 * m}) for its {m} outputs")
+        sizes = tuple(lay.W.shape[0] for lay in layers)
+        Ns = [-(-n // PAD) * PAD for n in sizes]
+        offs = np.concatenate([[0], np.cumsum(Ns)]).astype(np.int64)
+        aoffs = np.concatenate([[0], np.cumsum([n * (n + 2 * m) for n in Ns])]).astype(np.int64)
+        oofs = np.concatenate([[0], np.cumsum([n * n_inputs for n in Ns])]).astype(np.int64)
+        Wa, bias, Wout = [], [], []
+        for lay, mode, n, P in zip(layers, modes, sizes, Ns):
+            A = np.zeros((P, P + 2 * m))
+            A[:n, :n] = lay.W
+            A[:n, P:] = lay.W_in
+            Wa.append(A.ravel())
+            bias.append(np.concatenate([np.asarray(lay.b, float), np.zeros(P - n)]))
+            w = getattr(lay, "W_out_", None)
+            O = np.zeros((n_inputs, P))
+            if w is not None and mode == 0:
+                O[:, :n] = w
+            Wout.append(O.ravel())
+        cat = lambda arrs: np.ascontiguousarray(np.concatenate(arrs)) if arrs else np.zeros(0)  # noqa: E731
+        return cls(offs=offs, aoffs=aoffs, oofs=oofs, Wa=cat(Wa), bias=cat(bias),
+                   inv_c=np.array([1.0 / lay.c for lay in layers], float), Wout=cat(Wout),
+                   mode=np.asarray(list(modes), np.int64), sizes=sizes)
+
+    def pack_state(self, parts) -> np.ndarray:
+        """Concatenate per-layer states, zero-padded."""
+        u = np.zeros(int(self.offs[-1]))
+        for i, part in enumerate(parts):
+            u[self.offs[i]:self.offs[i] + len(part)] = part
+        return u
+
+    def unpack_state(self, u) -> tuple:
+        return tuple(u[o:o + n].copy() for o, n in zip(self.offs[:-1], self.sizes))
 
 
 class Tap:
@@ -311,7 +335,7 @@ def simulate(plant, controller=None, reference=None, *, duration: float, state: 
     for lay in all_layers[len(u_parts):]:
         u_parts.append(np.zeros(lay.W.shape[0]))
     pack = _Layers.build(all_layers, modes, plant.n_inputs, plant.n_outputs)
-    u = np.concatenate(u_parts) if u_parts else np.zeros(0)
+    u = pack.pack_state(u_parts)
     sampled = controller is not None and compiled is None
     if sampled:
         check(controller.dt is not None and controller.dt > 0,
@@ -359,6 +383,9 @@ def simulate(plant, controller=None, reference=None, *, duration: float, state: 
     v_hold = np.zeros(plant.n_inputs)
     wall = 0.0
     zeros_x = np.zeros((chunk, plant.n_states))
+    # buffers reused by every chunk: memory stays flat however long the phase
+    feats_buf = np.empty((chunk, n_feat))
+    noise_buf = np.empty((chunk + 1, plant.n_outputs))
     while k < n_total:
         n = min(chunk, n_total - k)
         t_half = t0 + (k + np.arange(2 * n + 1) / 2.0) * h
@@ -371,18 +398,18 @@ def simulate(plant, controller=None, reference=None, *, duration: float, state: 
             v_hold = np.asarray(v_hold, float).reshape(plant.n_inputs)
             ve = ve + v_hold
         ve = np.ascontiguousarray(ve, dtype=float)
-        noise_y = np.empty((n + 1, plant.n_outputs))
+        noise_y = noise_buf[: n + 1]
         noise_y[0] = noise_cur
         noise_y[1:] = rng_y.standard_normal((n, plant.n_outputs)) * sig_y if noisy_y else 0.0
         noise_x = rng_x.standard_normal((n, plant.n_states)) * sig_x if noisy_x else zeros_x[:n]
-        feats = np.empty((n, n_feat))
+        feats = feats_buf[:n]
         tic = time.perf_counter()
         code, kdone, hx_pos, hy_pos, nrec = kernel(
             x, hx, hx_pos, hy, hy_pos, u, p, pack.offs, pack.aoffs, pack.oofs, pack.Wa, pack.bias, pack.inv_c, pack.Wout, pack.mode, train_idx, n, h, plant.bound,
             r_half, ve, noise_y, noise_x, feats, k, record_every, rec_x[rec:], rec_y[rec:],
             rec_v[rec:], rec_vl[rec:])
         wall += time.perf_counter() - tic
-        noise_cur = noise_y[n]
+        noise_cur = noise_y[n].copy()
         if tap is not None:
             tap.consume(k, feats[:kdone])
         rec += nrec
@@ -398,8 +425,7 @@ def simulate(plant, controller=None, reference=None, *, duration: float, state: 
     t_rec = t0 + np.arange(rec) * record_every * h  # records fall on k = 0, re, 2 re, ...
     r_rec = ref(t_rec) if ref is not None else np.full((rec, plant.n_outputs), np.nan)
     # split the reservoir states back into layers
-    sizes = np.diff(pack.offs)
-    u_out = tuple(np.split(u, np.cumsum(sizes)[:-1])) if L else ()
+    u_out = pack.unpack_state(u)
     final = LoopState(t=t0 + k * h, x=x, hx=hx, hx_pos=int(hx_pos), hy=hy, hy_pos=int(hy_pos),
                       u=u_out, noise_y=noise_cur, rng_y=rng_y, rng_x=rng_x)
     if sampled:
