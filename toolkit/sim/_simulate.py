@@ -194,16 +194,13 @@ class Trajectory:
         )
 
 
-PAD = 8  # node counts are padded to a multiple of this: full SIMD rows in the kernel
-
-
 @dataclass
 class _Layers:
     """Reservoir layers flattened into the kernel's arrays.
 
-    Each layer of ``N`` nodes is stored with ``ceil(N / PAD) * PAD`` nodes: the extra
-    nodes have zero weights, bias and readout, so they stay exactly at zero, and every
-    row of the matrix-vector product is a whole number of SIMD registers.
+    Layer ``i`` holds nodes ``offs[i]:offs[i+1]`` of the state; ``Wa`` stores its
+    ``[W | W_in]`` (``N x (N + 2m)``) from ``aoffs[i]`` and ``Wout`` its readout from
+    ``oofs[i]`` (zeros for a training layer, whose output is not applied).
     """
 
     offs: np.ndarray
@@ -224,35 +221,27 @@ class _Layers:
                   f"reservoir input matrix has shape {lay.W_in.shape}; the plant needs "
                   f"({lay.W.shape[0]}, {2 * m}) for its {m} outputs")
         sizes = tuple(lay.W.shape[0] for lay in layers)
-        Ns = [-(-n // PAD) * PAD for n in sizes]
-        offs = np.concatenate([[0], np.cumsum(Ns)]).astype(np.int64)
-        aoffs = np.concatenate([[0], np.cumsum([n * (n + 2 * m) for n in Ns])]).astype(np.int64)
-        oofs = np.concatenate([[0], np.cumsum([n * n_inputs for n in Ns])]).astype(np.int64)
-        Wa, bias, Wout = [], [], []
-        for lay, mode, n, P in zip(layers, modes, sizes, Ns):
-            A = np.zeros((P, P + 2 * m))
-            A[:n, :n] = lay.W
-            A[:n, P:] = lay.W_in
-            Wa.append(A.ravel())
-            bias.append(np.concatenate([np.asarray(lay.b, float), np.zeros(P - n)]))
+        offs = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+        aoffs = np.concatenate([[0], np.cumsum([n * (n + 2 * m) for n in sizes])]).astype(np.int64)
+        oofs = np.concatenate([[0], np.cumsum([n * n_inputs for n in sizes])]).astype(np.int64)
+        Wa = [np.hstack([lay.W, lay.W_in]).astype(float).ravel() for lay in layers]
+        bias = [np.asarray(lay.b, float) for lay in layers]
+        Wout = []
+        for lay, mode in zip(layers, modes):
             w = getattr(lay, "W_out_", None)
-            O = np.zeros((n_inputs, P))
-            if w is not None and mode == 0:
-                O[:, :n] = w
-            Wout.append(O.ravel())
+            applied = w is not None and mode == 0
+            Wout.append(np.asarray(w, float).ravel() if applied else np.zeros(n_inputs * lay.W.shape[0]))
         cat = lambda arrs: np.ascontiguousarray(np.concatenate(arrs)) if arrs else np.zeros(0)  # noqa: E731
         return cls(offs=offs, aoffs=aoffs, oofs=oofs, Wa=cat(Wa), bias=cat(bias),
                    inv_c=np.array([1.0 / lay.c for lay in layers], float), Wout=cat(Wout),
                    mode=np.asarray(list(modes), np.int64), sizes=sizes)
 
     def pack_state(self, parts) -> np.ndarray:
-        """Concatenate per-layer states, zero-padded."""
-        u = np.zeros(int(self.offs[-1]))
-        for i, part in enumerate(parts):
-            u[self.offs[i]:self.offs[i] + len(part)] = part
-        return u
+        """Concatenate per-layer states into the kernel's state vector."""
+        return np.concatenate(parts) if parts else np.zeros(0)
 
     def unpack_state(self, u) -> tuple:
+        """Split the kernel's state vector back into per-layer states."""
         return tuple(u[o:o + n].copy() for o, n in zip(self.offs[:-1], self.sizes))
 
 
