@@ -24,21 +24,21 @@ def control_error(traj) -> float | None:
 
 
 def control_rmse(traj) -> float | None:
-    """Root-mean-square of ``|y - r|`` over the records."""
+    """Root-mean-square of ``|y - r|`` over the records of ``traj`` (a Trajectory)."""
     if len(traj.t) == 0:
         return None
     return _finite(np.sqrt(np.mean(np.sum((traj.y - traj.r) ** 2, axis=1))))
 
 
 def control_effort(traj) -> tuple[float | None, float | None]:
-    """``(rms |v|, max |v_j|)`` over the records."""
+    """``(rms |v|, max |v_j|)`` over the records of ``traj`` (a Trajectory)."""
     if len(traj.t) == 0:
         return None, None
     return (_finite(np.sqrt(np.mean(np.sum(traj.v**2, axis=1)))), _finite(np.max(np.abs(traj.v))))
 
 
 def settling_time(traj, tol: float) -> float | None:
-    """First time after which ``|y - r|`` stays below ``tol`` (None if it never does)."""
+    """First time after which ``|y - r|`` of ``traj`` stays below ``tol`` (None if never)."""
     err = np.linalg.norm(traj.y - traj.r, axis=1)
     bad = np.nonzero(err >= tol)[0]
     if len(bad) == 0:

@@ -159,7 +159,15 @@ class Piecewise(Reference):
 
 @dataclass(frozen=True)
 class FunctionReference(Reference):
-    """Any callable ``fn(t) -> (m,)``; vectorised calls are tried first."""
+    """Any callable as a reference; vectorised calls are tried first.
+
+    Parameters
+    ----------
+    fn : callable
+        ``fn(t) -> (m,)`` for a scalar ``t``, or ``(n, m)`` for ``t`` of shape ``(n,)``.
+    n_outputs : int
+        ``m``.
+    """
 
     fn: Callable
     n_outputs: int = field(default=1)

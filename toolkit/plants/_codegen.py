@@ -126,7 +126,10 @@ def python_source(fn: ca.Function, name: str = "f", decorator: str = "") -> str:
 
 
 def compile_function(fn: ca.Function, name: str = "f"):
-    """Compile an SX function to a :func:`numba.njit` function (see :func:`python_source`)."""
+    """Compile the SX function ``fn`` to a :func:`numba.njit` function called ``name``.
+
+    See :func:`python_source` for the calling convention.
+    """
     namespace: dict = {"math": math}
     exec(compile(python_source(fn, name), f"<casadi:{fn.name()}>", "exec"), namespace)
     return numba.njit(cache=False, fastmath=False)(namespace[name])

@@ -16,7 +16,21 @@ _OUTPUTS = ("V1", "V2", "I")
 
 @dataclass(frozen=True)
 class DoubleScrollParams:
-    """Component values in SI units (paper Fig. 8): ohms, farads, henries, volts, amperes."""
+    """Component values in SI units (paper Fig. 8).
+
+    Parameters
+    ----------
+    R_n, R_m, R_d : float
+        Negative resistor, inductor series resistance ``R_L + R_s``, diode-pair
+        resistance (ohms).
+    C1, C2 : float
+        Capacitances (farads).
+    L : float
+        Inductance (henries).
+    I_r, alpha, V_d : float
+        Diode saturation current (amperes), ideality factor and thermal-like voltage
+        (volts) of ``g(V) = V / R_d + 2 I_r sinh(alpha V / V_d)``.
+    """
 
     R_n: float = 3.0e3
     R_m: float = 455.0
@@ -65,6 +79,10 @@ class DoubleScroll(Plant):
     actuated : sequence of {"v1", "v2", "v3"}, default ("v1",)
         Inputs present: currents into the V1 and V2 nodes, voltage across the inductor.
     observed : sequence of {"V1", "V2", "I"}, default ("V1", "V2")
+    x0 : array_like, shape (3,)
+        Initial ``(V1, V2, I)``.
+    process_noise, measurement_noise : float or array_like
+        See :class:`~toolkit.plants.Plant` (measurement noise per observed output, volts).
     h : float, default 1e-7
         Integration step of the analogue world (0.1 us: ten RK4 steps per 1 MHz clock
         tick, about 240 per orbit of ~24 us).

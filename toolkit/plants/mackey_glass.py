@@ -43,6 +43,8 @@ class MackeyGlass(Plant):
         The paper's RK4 step.
     x0 : float, default 1.2
         Constant initial history.
+    process_noise, measurement_noise : float
+        See :class:`~toolkit.plants.Plant`.
     """
 
     def __init__(self, params: MackeyGlassParams | None = None, *, tau: float = 17.0,

@@ -57,6 +57,12 @@ class ExplorationTap(Tap):
         ``v_train(t)`` with ``t`` measured from the start of the phase (e.g. an
         :class:`~toolkit.rc.ExplorationInput`), or its samples at the half steps
         ``t = j h / 2`` as an array of shape ``(2 n + 1, l)``.
+    delta, h, T_init, T_train : float
+        Look-ahead, integration step and the training window.
+    accumulator : RidgeAccumulator
+        Receives the samples of the window.
+    keep_every : int, default 0
+        Also keep the states of every ``keep_every``-th step (0: none).
     """
 
     def __init__(self, layer: Reservoir, signal, *, delta: float, h: float,
@@ -441,7 +447,17 @@ class DeepESNController:
 
 
 def layer_report(index: int, layer: ESNController, window: Trajectory) -> dict:
-    """The per-layer row of reports and ``result.json``."""
+    """The per-layer row of reports and ``result.json``.
+
+    Parameters
+    ----------
+    index : int
+        Layer number (1 = first).
+    layer : ESNController
+        The fitted layer.
+    window : Trajectory
+        The control-phase records its errors are averaged over.
+    """
     from ..metrics import control_effort, control_error
 
     rms, peak = control_effort(window)

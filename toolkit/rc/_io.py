@@ -39,6 +39,12 @@ def _paths(path) -> tuple[Path, Path]:
 def save_controller(controller, path) -> tuple[Path, Path]:
     """Write a fitted :class:`ESNController` or :class:`DeepESNController`.
 
+    Parameters
+    ----------
+    controller : ESNController or DeepESNController
+    path : path-like
+        Base name; ``.json`` and ``.npz`` are appended.
+
     Returns
     -------
     (Path, Path)
@@ -81,7 +87,7 @@ def save_controller(controller, path) -> tuple[Path, Path]:
 
 
 def load_controller(path):
-    """Read a controller written by :func:`save_controller`."""
+    """Read a controller written by :func:`save_controller` at ``path`` (base name)."""
     jpath, npath = _paths(path)
     try:
         meta = json.loads(jpath.read_text())

@@ -88,6 +88,8 @@ def initial_state(plant, *, x0=None, seed=None, history: int = 1, t0: float = 0.
         Seeds the noise stream.
     history : int
         Steps of measured output kept (at least ``delta / h`` of the controllers used).
+    t0 : float
+        Initial time.
     """
     x0 = plant.x0 if x0 is None else np.asarray(x0, float).ravel()
     check(x0.shape == (plant.n_states,) and np.all(np.isfinite(x0)),
@@ -134,8 +136,12 @@ class Trajectory:
         Where a following phase continues.
     phases : list of (str, float, float)
         Labelled time spans, for figures.
+    steps : int
+        Integration steps taken.
+    wall_seconds : float
+        Wall-clock time spent in the integration kernel.
     steps_per_second : float
-        Integration steps per wall-clock second of the compiled loop.
+        ``steps / wall_seconds``.
     """
 
     t: np.ndarray
@@ -286,7 +292,9 @@ def simulate(plant, controller=None, reference=None, *, duration: float, state: 
     record_every : int
         Record every this many steps.
     progress : bool
-        Show a progress bar.
+        Show a progress bar (on a terminal, for phases over 50,000 steps).
+    label : str
+        Name of the phase in ``Trajectory.phases`` and the progress bar.
     backend : {"numba", "numpy"}
         The compiled kernel, or the plain per-step NumPy loop of the same
         semantics (a reference for tests and benchmarks; much slower).
