@@ -29,10 +29,19 @@ def cache_dir() -> Path:
     return path
 
 
-def kernel_for(plant):
-    """Return the compiled kernel module for ``plant`` (its ``run_chunk`` function)."""
-    source = _TEMPLATE.read_text() + "\n\n# ---- generated from the plant's CasADi model ----\n"
-    source += plant.kernel_source()
+def kernel_for(plant, template: Path | None = None):
+    """Return the compiled kernel module for ``plant``.
+
+    Parameters
+    ----------
+    plant : Plant
+    template : path, optional
+        A kernel template that calls ``plant_f``/``plant_g`` (default: the closed-loop
+        template of this package, whose entry point is ``run_chunk``). Other rooms
+        (the hardware emulator) build their loops the same way.
+    """
+    source = Path(template or _TEMPLATE).read_text()
+    source += "\n\n# ---- generated from the plant's CasADi model ----\n" + plant.kernel_source()
     key = hashlib.sha1(source.encode()).hexdigest()[:16]
     if key in _LOADED:
         return _LOADED[key]
