@@ -56,7 +56,7 @@ def fake_trial(preset, *, seed, overrides):
     per_layer = []
     for i in range(layers):
         r = rho[i] if isinstance(rho, list) else rho
-        per_layer.append({"layer": i, "nodes": n, "inversion_error": float(rng.random()),
+        per_layer.append({"layer": i + 1, "nodes": n, "inversion_error": float(rng.random()),
                           "control_error": float(abs(rng.standard_normal()) * r / n),
                           "control_rms": float(rng.random()), "control_max": float(rng.random() + 1),
                           "train_seconds": 0.0})
@@ -85,7 +85,7 @@ BASE = {
     "preset": "mg-uss",
     "seeds": 2,
     "entropy": 1234,
-    "metrics": ["control_error", "control_error@0", "uncontrolled_error"],
+    "metrics": ["control_error", "control_error@1", "uncontrolled_error"],
     "objective": "control_error",
 }
 
@@ -191,6 +191,21 @@ def test_random_draws_are_reproducible_and_extend_with_count():
     assert len({t.trial_id for t in a}) == 40
 
 
+def test_metrics_address_layers_from_one_and_from_the_end():
+    from toolkit.sweep import Metric
+
+    result = {"uncontrolled_error": 0.5, "layers": [{"control_error": 3.0}, {"control_error": 2.0},
+                                                    {"control_error": 1.0}]}
+    parse = lambda text: Metric.parse(text, where="m", metrics=("uncontrolled_error",),  # noqa: E731
+                                      layer_metrics=("control_error",))
+    values = {t: parse(t).read(result) for t in
+              ("control_error", "control_error@1", "control_error@3", "control_error@-2", "control_error@4",
+               "uncontrolled_error")}
+    assert values == {"control_error": 1.0, "control_error@1": 3.0, "control_error@3": 1.0,
+                      "control_error@-2": 2.0, "control_error@4": None, "uncontrolled_error": 0.5}
+    assert parse("control_error").read({"status": "diverged", "layers": []}) is None
+
+
 BAD = [
     # (what, changes to BASE, key named in the message, words in the message)
     ("unknown hyperparameter", {"grid": {"rhoo": [1.0]}}, "sweep.grid.rhoo", ["unknown hyperparameter", "allowed:", "rho", "did you mean 'rho'"]),
@@ -213,10 +228,11 @@ BAD = [
     ("random empty", {"method": "random", "count": 3}, "sweep.random", ["nothing to draw"]),
     ("unknown preset", {"preset": "mg-usss"}, "sweep.preset", ["unknown preset 'mg-usss'", "allowed:", "mg-uss", "lorenz-deep"]),
     ("unknown metric", {"metrics": ["control_error", "control_eror"]}, "sweep.metrics[1]", ["unknown metric 'control_eror'", "allowed:", "did you mean 'control_error'"]),
-    ("layer of a scalar metric", {"metrics": ["uncontrolled_error@0"]}, "sweep.metrics[0]", ["not a per-layer metric"]),
+    ("layer of a scalar metric", {"metrics": ["uncontrolled_error@1"]}, "sweep.metrics[0]", ["not a per-layer metric"]),
+    ("layer zero", {"metrics": ["control_error@0"]}, "sweep.metrics[0]", ["numbered from 1"]),
     ("bad metric syntax", {"metrics": ["layers[0].control_error"]}, "sweep.metrics[0]", ["NAME@LAYER", "allowed:"]),
     ("no metrics", {"metrics": []}, "sweep.metrics", ["empty"]),
-    ("objective not kept", {"objective": "control_rms"}, "sweep.objective", ["not a recorded metric", "control_error@0"]),
+    ("objective not kept", {"objective": "control_rms"}, "sweep.objective", ["not a recorded metric", "control_error@1"]),
     ("unknown method", {"method": "bayes"}, "sweep.method", ["allowed:", "'grid'", "'random'", "'optuna'"]),
     ("negative seeds", {"seeds": -1}, "sweep.seeds", ["positive integer"]),
     ("repeated seed", {"seeds": [0, 1, 1]}, "sweep.seeds", ["repeated"]),
@@ -458,6 +474,17 @@ def test_optuna_search(tmp_path):
     assert meta["optuna"]["best_value"] == pytest.approx(first.best()["control_error"])
 
 
+def test_real_preset_registry_rejects_bad_names():
+    pytest.importorskip("toolkit.presets")
+    base = {"preset": "mg-uss", "entropy": 0, "metrics": ["control_error"]}
+    with pytest.raises(ConfigError, match=r"^sweep\.preset: unknown preset 'mg'.*allowed: .*mg-uss"):
+        SweepSpec.from_dict({"sweep": {**base, "preset": "mg"}})
+    with pytest.raises(ConfigError, match=r"^sweep\.grid\.delta\[0\]: delta takes a number, not a list"):
+        SweepSpec.from_dict({"sweep": {**base, "grid": {"delta": [[0.6, 1.2]]}}})
+    with pytest.raises(ConfigError, match=r"^sweep\.metrics\[0\]: unknown metric"):
+        SweepSpec.from_dict({"sweep": {**base, "metrics": ["score"]}})
+
+
 def test_real_preset_sweep_mg_uss(tmp_path):
     pytest.importorskip("toolkit.presets")
     spec = SweepSpec.from_dict({"sweep": {
@@ -483,3 +510,18 @@ def test_every_argument_is_documented(obj):
         if name in ("self", "cls"):
             continue
         assert any(line.startswith(name) or f", {name}" in line.split(":")[0] for line in doc.splitlines()), name
+
+
+def test_out_of_range_values_rejected_before_any_trial(tmp_path):
+    pytest.importorskip("toolkit.presets")
+    from toolkit._errors import ConfigError as _CE
+    from toolkit.sweep import SweepSpec
+
+    doc = {"sweep": {"preset": "mg-uss", "seeds": 1, "entropy": 1, "metrics": ["control_error"],
+                     "grid": {"rho": [0.5, -1.0]}}}
+    with pytest.raises(_CE, match=r"sweep.grid \(rho = -1.0\): rho = -1.0: must be > 0"):
+        SweepSpec.from_dict(doc)
+    doc = {"sweep": {"preset": "mg-uss", "method": "random", "count": 2, "seeds": 1, "entropy": 1,
+                     "metrics": ["control_error"], "random": {"k": {"low": 1.0, "high": 500.0}}}}
+    with pytest.raises(_CE, match="k = 500"):
+        SweepSpec.from_dict(doc)

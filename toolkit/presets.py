@@ -46,7 +46,14 @@ HYPERPARAMETERS: dict[str, tuple[type, str]] = {
     "beta": (float, "ridge parameter, time-averaged convention (>= 0)"),
     "layers": (int, "number of reservoir layers (>= 1)"),
 }
-_SHARED_ONLY = ("delta", "layers")
+#: hyperparameters that take one value for all layers (no per-layer list)
+SHARED_ONLY = ("delta", "layers")
+_SHARED_ONLY = SHARED_ONLY
+#: scalar keys of result.json a sweep may record, and the keys of each layer's row
+METRICS = ("uncontrolled_error", "sim_steps_per_second", "wall_seconds", "last_over_first",
+           "t_diverged", "controlled")
+LAYER_METRICS = ("inversion_error", "control_error", "control_rms", "control_max", "train_seconds",
+                 "nodes", "control_rmse_mean", "control_rmse_std")
 #: a run "controls" the plant when its final control error is below this fraction of
 #: the uncontrolled error (the free plant's mean distance from the reference)
 CONTROLLED_FRACTION = 0.05
@@ -288,6 +295,15 @@ def build(preset: str | PresetConfig, *, seed=0, overrides: Mapping | None = Non
     ctrl = DeepESNController(layers, control_time=config.control_time,
                              free_time=config.free_time, window=config.window)
     return config, plant, reference, ctrl, noise_seed
+
+
+def validate_overrides(preset: str, overrides: Mapping) -> None:
+    """Check ``overrides`` for ``preset`` without running anything (ConfigError if bad)."""
+    base = get_preset(preset)
+    if base.runner is not None:
+        base.with_overrides(overrides)
+        return
+    build(base, overrides=overrides)
 
 
 def fit_controller(task_or_preset: str, *, seed=0, overrides=None, plant=None):

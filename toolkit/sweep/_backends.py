@@ -62,7 +62,7 @@ def execute_trial(fn: Callable, payload: Mapping[str, Any]) -> dict:
             raise TypeError(f"the trial function returned {type(raw).__name__}, expected a dict")
         result = to_jsonable(raw)
         status = str(result.get("status", "ok"))
-        message = "" if status == "ok" else one_line(result.get("message") or status)
+        message = "" if status == "ok" else one_line(result.get("message") or _status_message(status, result))
     except DivergenceError as exc:
         status, message = "diverged", one_line(str(exc))
     except Exception as exc:  # a failing trial is recorded, the sweep goes on
@@ -72,6 +72,11 @@ def execute_trial(fn: Callable, payload: Mapping[str, Any]) -> dict:
         "seconds": time.perf_counter() - t0, "started_at": started, "finished_at": _now(),
         "host": socket.gethostname(), "pid": os.getpid(), "result": result, "traceback": tb,
     }
+
+
+def _status_message(status: str, result: Mapping) -> str:
+    t = result.get("t_diverged")
+    return f"{status} at t = {t:.6g}" if status == "diverged" and isinstance(t, (int, float)) else status
 
 
 def failure(payload: Mapping[str, Any], message: str, exc: BaseException | None = None) -> dict:
@@ -155,6 +160,10 @@ class SerialBackend:
         """Nothing to release."""
 
 
+def _probe(fn: Callable) -> None:
+    """Runs first on a new pool: proves that workers start and can unpickle ``fn``."""
+
+
 def watch_parent(parent_pid: int, period: float = 0.5) -> None:
     """Worker initializer: exit when the sweep's process is gone (e.g. killed by SIGKILL).
 
@@ -193,8 +202,21 @@ class ProcessBackend:
 
     def _ensure_pool(self) -> ProcessPoolExecutor:
         if self._pool is None:
-            self._pool = ProcessPoolExecutor(max_workers=self.capacity, mp_context=self._context,
-                                             initializer=watch_parent, initargs=(os.getpid(),))
+            pool = ProcessPoolExecutor(max_workers=self.capacity, mp_context=self._context,
+                                       initializer=watch_parent, initargs=(os.getpid(),))
+            try:  # start every worker now, and check that they can load fn (else every trial fails)
+                for probe in [pool.submit(_probe, self.fn) for _ in range(self.capacity)]:
+                    probe.result()
+            except BrokenProcessPool as exc:
+                pool.shutdown(wait=True)
+                raise ConfigError(
+                    "workers: the worker processes die at start-up (a script that starts a sweep must do so "
+                    "under `if __name__ == \"__main__\":`); see their error above, or use workers=1"
+                ) from exc
+            except Exception as exc:  # noqa: BLE001 - e.g. the trial's module is not importable there
+                pool.shutdown(wait=True)
+                raise ConfigError(f"trial: the worker processes cannot load {self.fn!r} ({type(exc).__name__}: {exc})") from exc
+            self._pool = pool
         return self._pool
 
     def _submit(self, payload, inflight) -> bool:

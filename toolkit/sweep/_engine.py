@@ -210,8 +210,9 @@ def run_sweep(spec: SweepSpec, out_dir, *, workers: int = 1, scheduler=None, tri
         runs = list(previous.get("runs", []))
         if runs and runs[-1].get("status") == "running":
             runs[-1]["status"] = "unfinished"  # that process is gone: we hold the lock
-        backend = make_backend(fn, int(workers), scheduler)
         env = environment()
+        state = _State(spec, store, progress, retry_failed)
+        backend = state.backend = make_backend(fn, int(workers), scheduler)  # closed in `finally`
         run = {
             "started_at": _now(), "finished_at": None, "wall_seconds": None, "status": "running",
             "backend": backend.description, "workers": int(workers) if scheduler is None else None,
@@ -219,9 +220,8 @@ def run_sweep(spec: SweepSpec, out_dir, *, workers: int = 1, scheduler=None, tri
             "trial_function": f"{getattr(fn, '__module__', '?')}:{getattr(fn, '__qualname__', repr(fn))}",
             "ran": 0, "skipped": 0, "pid": os.getpid(), "argv": list(sys.argv),
         }
-        state = _State(spec, store, backend, progress, retry_failed)
         t0 = time.perf_counter()
-        status = "interrupted"
+        status = "error"
         extra: dict = {}
         try:
             _write_metadata(store, spec, state, runs + [run], env, extra, "running")
@@ -230,10 +230,13 @@ def run_sweep(spec: SweepSpec, out_dir, *, workers: int = 1, scheduler=None, tri
             else:
                 state.run(spec.trials(), initial=True)
             status = "complete"
+        except KeyboardInterrupt:
+            status = "interrupted"
+            raise
         finally:
-            state.close_bar()
             backend.close(wait=status == "complete")
             wall = time.perf_counter() - t0
+            state.close_bar()
             run.update(finished_at=_now(), wall_seconds=wall, status=status, ran=state.ran, skipped=state.skipped)
             columns, rows = state.table()
             store.write_table(columns, rows)
@@ -245,8 +248,8 @@ def run_sweep(spec: SweepSpec, out_dir, *, workers: int = 1, scheduler=None, tri
 class _State:
     """The trials of one run: their plan, records, progress bar and counters."""
 
-    def __init__(self, spec: SweepSpec, store: Store, backend, progress: bool, retry_failed: bool):
-        self.spec, self.store, self.backend = spec, store, backend
+    def __init__(self, spec: SweepSpec, store: Store, progress: bool, retry_failed: bool):
+        self.spec, self.store, self.backend = spec, store, None
         self.progress, self.retry_failed = progress, retry_failed
         self.finished = store.finished()
         self.plan: list[Trial] = []
@@ -408,12 +411,14 @@ def _run_optuna(state: _State) -> dict:
     study = optuna.create_study(direction=spec.direction, sampler=optuna.samplers.TPESampler(seed=sampler_seed))
     objective = next(m for m in spec.metric_objects if m.text == spec.objective)
     state._open_bar(0)
+    points: dict[int, dict] = {}  # optuna trial number (= draw) -> hyperparameters
     draw = 0
     while draw < spec.count:
         batch = []
         for _ in range(min(state.backend.capacity, spec.count - draw)):
             asked = study.ask()
             params = {name: _suggest(asked, name, dist) for name, dist in spec.random.items()}
+            points[asked.number] = {k: [*v] if isinstance(v, tuple) else v for k, v in params.items()}
             trials = [make_trial(len(state.plan) + len(batch) * len(spec.seeds) + i, spec.preset, spec.fixed,
                                  params, s, spec.entropy, draw + len(batch)) for i, s in enumerate(spec.seeds)]
             batch.append((asked, trials))
@@ -427,10 +432,14 @@ def _run_optuna(state: _State) -> dict:
             else:
                 study.tell(asked, state=optuna.trial.TrialState.FAIL)
         draw += len(batch)
+    out = {"sampler": "TPESampler", "sampler_seed": sampler_seed, "batch": state.backend.capacity,
+           "best_draw": None, "best_value": None, "best_params": None}
     try:
-        return {"best_value": study.best_value, "best_params": study.best_params, "sampler_seed": sampler_seed}
+        best = study.best_trial
     except ValueError:  # no completed trial
-        return {"best_value": None, "best_params": None, "sampler_seed": sampler_seed}
+        return out
+    out.update(best_draw=best.number, best_value=best.value, best_params=points[best.number])
+    return out
 
 
 def _suggest(asked, name: str, dist):

@@ -5,9 +5,10 @@ Syntax
 ``NAME``
     A top-level scalar of the result (``uncontrolled_error``), or, for a per-layer
     key (``control_error``), its value for the **last** layer.
-``NAME@I``
-    A per-layer key for layer ``I`` (0-based; negative counts from the end, so
-    ``control_error@-1`` is the same as ``control_error``).
+``NAME@L``
+    A per-layer key for layer ``L``, numbered from 1 like the ``"layer"`` field of the
+    result (``control_error@1`` is the first layer); negative counts from the end, so
+    ``control_error@-1`` is the same as ``control_error``.
 
 The CSV column of a metric is its text exactly as written in the TOML.
 """
@@ -33,11 +34,12 @@ class Metric:
     Parameters
     ----------
     text : str
-        The metric as written (``"control_error@0"``); also its column name.
+        The metric as written (``"control_error@1"``); also its column name.
     name : str
         The key in the result (``"control_error"``).
     layer : int or None
-        Layer index for a per-layer key; ``None`` for a top-level scalar.
+        Layer number for a per-layer key (1 = first, -1 = last); ``None`` for a
+        top-level scalar.
     """
 
     text: str
@@ -51,7 +53,7 @@ class Metric:
         Parameters
         ----------
         text : str
-            ``NAME`` or ``NAME@I``.
+            ``NAME`` or ``NAME@L``.
         where : str
             The TOML key path used in error messages (``"sweep.metrics[1]"``).
         metrics : sequence of str
@@ -81,6 +83,9 @@ class Metric:
                     f"{where}: {name!r} is not a per-layer metric, so {text!r} cannot name a layer; "
                     f"per-layer metrics: {', '.join(layer_metrics)}"
                 )
+            if int(layer) == 0:
+                raise ConfigError(f"{where}: {text!r}: layers are numbered from 1 ({name}@1 is the first, "
+                                  f"{name}@-1 the last)")
             return cls(text.strip(), name, int(layer))
         if name in metrics:
             return cls(text.strip(), name, None)
@@ -100,8 +105,9 @@ class Metric:
         layers = result.get("layers")
         if not isinstance(layers, (list, tuple)) or not layers:
             return _scalar(result.get(self.name)) if self.layer == -1 else None
+        index = self.layer - 1 if self.layer > 0 else self.layer
         try:
-            entry = layers[self.layer]
+            entry = layers[index]
         except IndexError:
             return None
         return _scalar(entry.get(self.name)) if isinstance(entry, Mapping) else None

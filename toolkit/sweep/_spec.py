@@ -9,7 +9,7 @@ A sweep file has one table, ``[sweep]``::
     method = "grid"               # "grid" (default), "random" or "optuna"
     seeds = 3                     # replicates per point: a count, or a list of seed indices
     entropy = 20240613            # root of the sweep's numpy SeedSequence
-    metrics = ["control_error", "control_error@0", "uncontrolled_error"]
+    metrics = ["control_error", "control_error@1", "uncontrolled_error"]
     objective = "control_error"   # optional for grid/random, required for optuna
     direction = "minimize"        # or "maximize"
     count = 20                    # random/optuna only: number of points drawn
@@ -70,7 +70,8 @@ METHODS = ("grid", "random", "optuna")
 DIRECTIONS = ("minimize", "maximize")
 
 #: Top-level scalar keys of ``run_preset``'s result (used unless toolkit.presets says otherwise).
-DEFAULT_METRICS = ("uncontrolled_error", "sim_steps_per_second")
+DEFAULT_METRICS = ("uncontrolled_error", "sim_steps_per_second", "controlled", "last_over_first",
+                   "t_diverged", "wall_seconds")
 #: Keys of each entry of the result's ``"layers"`` list.
 DEFAULT_LAYER_METRICS = ("nodes", "inversion_error", "control_error", "control_rms", "control_max", "train_seconds")
 
@@ -104,6 +105,10 @@ class Registry:
     per_layer : sequence of str or None, optional
         Hyperparameters that also accept a list (one value per layer). ``None`` (the
         default) means every hyperparameter except ``layers``.
+    validate : callable, optional
+        ``validate(preset, overrides)`` raising ConfigError for out-of-range values;
+        called on every grid point (and the bounds of random draws) before any trial
+        starts.
 
     See Also
     --------
@@ -115,6 +120,7 @@ class Registry:
     metrics: Sequence[str] = DEFAULT_METRICS
     layer_metrics: Sequence[str] = DEFAULT_LAYER_METRICS
     per_layer: Sequence[str] | None = None
+    validate: Any = None
 
     def __post_init__(self):
         hyper = {}
@@ -135,9 +141,10 @@ class Registry:
     def from_presets(cls) -> "Registry":
         """Build the registry of ``toolkit.presets``.
 
-        Uses ``PRESETS`` and ``HYPERPARAMETERS``, and ``METRICS``/``LAYER_METRICS``
-        when that module defines them (else :data:`DEFAULT_METRICS` and
-        :data:`DEFAULT_LAYER_METRICS`).
+        Uses ``PRESETS`` and ``HYPERPARAMETERS``; ``METRICS``/``LAYER_METRICS`` when
+        that module defines them (else :data:`DEFAULT_METRICS` and
+        :data:`DEFAULT_LAYER_METRICS`); and ``PER_LAYER``, or else ``SHARED_ONLY``
+        (the hyperparameters that take no per-layer list), when defined.
 
         Raises
         ------
@@ -156,8 +163,16 @@ class Registry:
             hyperparameters=dict(presets.HYPERPARAMETERS),
             metrics=tuple(getattr(presets, "METRICS", DEFAULT_METRICS)),
             layer_metrics=tuple(getattr(presets, "LAYER_METRICS", DEFAULT_LAYER_METRICS)),
-            per_layer=getattr(presets, "PER_LAYER", None),
+            per_layer=_per_layer(presets),
+            validate=getattr(presets, "validate_overrides", None),
         )
+
+
+def _per_layer(presets):
+    if hasattr(presets, "PER_LAYER"):
+        return tuple(presets.PER_LAYER)
+    shared = getattr(presets, "SHARED_ONLY", getattr(presets, "_SHARED_ONLY", ("layers",)))
+    return tuple(name for name in presets.HYPERPARAMETERS if name not in shared)
 
 
 # ----------------------------------------------------------------------------- distributions
@@ -291,8 +306,9 @@ class SweepSpec:
     preset : str
         Base preset name.
     metrics : sequence of str
-        Metrics to keep as table columns (see :mod:`toolkit.sweep._metrics` syntax:
-        ``NAME`` or ``NAME@LAYER``).
+        Metrics to keep as table columns: ``NAME`` (a top-level scalar, or a per-layer
+        key of the last layer) or ``NAME@L`` (layer ``L``, numbered from 1; ``-1`` is
+        the last).
     entropy : int
         Root entropy of the sweep's ``numpy.random.SeedSequence`` (non-negative).
     method : {"grid", "random", "optuna"}, optional
@@ -490,6 +506,28 @@ class SweepSpec:
         else:
             set_("objective", self.objective.strip())
         set_("direction", _choice("sweep.direction", self.direction, DIRECTIONS))
+        if reg.validate is not None:
+            self._check_values(reg.validate)
+
+    def _check_values(self, validate) -> None:
+        """Run the registry's range checks on every point before any trial starts."""
+        if self.method == "grid":
+            names = list(self.grid)
+            points = [dict(zip(names, values)) for values in itertools.product(*self.grid.values())]
+            where = "sweep.grid"
+        else:
+            points = [{}]
+            for name, dist in self.random.items():
+                ends = dist.to_dict()
+                ends = [ends["low"], ends["high"]] if isinstance(ends, dict) else list(ends)
+                points += [{name: e} for e in ends]
+            where = "sweep.random"
+        for point in points:
+            try:
+                validate(self.preset, {**self.fixed, **point})
+            except ConfigError as exc:
+                at = ", ".join(f"{k} = {v!r}" for k, v in point.items())
+                raise ConfigError(f"{where}{' (' + at + ')' if at else ''}: {exc}") from None
 
     # -- derived --------------------------------------------------------------------
 
@@ -555,7 +593,7 @@ class SweepSpec:
 _RESERVED_COLUMNS = ("trial_id", "seed_index", "draw", "status", "seconds", "message")
 _REQUIRED_HELP = {
     "preset": 'the base preset, e.g. preset = "mg-uss"',
-    "metrics": 'list the metrics to keep, e.g. metrics = ["control_error", "control_error@0"]',
+    "metrics": 'list the metrics to keep, e.g. metrics = ["control_error", "control_error@1"]',
     "entropy": "give the root seed of the sweep, a non-negative integer, e.g. entropy = 12345",
 }
 
