@@ -95,3 +95,13 @@ def test_list(capsys):
     out = capsys.readouterr().out
     for name in ("lorenz-uss", "lorenz-deep", "lorenz-ellipse", "mg-uss"):
         assert name in out
+
+
+def test_run_saves_a_loadable_controller(tmp_path):
+    from toolkit.rc import load_controller
+
+    out = tmp_path / "c"
+    assert main(["run", "mg-uss", "--out", str(out), "--quiet", "--no-figures",
+                 "--set", "T_train=300"]) == 0
+    ctrl = load_controller(out / "controller")
+    assert len(ctrl.layers_) == 1 and ctrl.layers_[0].W_out_.shape == (1, 100)

@@ -94,13 +94,18 @@ class PresetConfig:
     #: optional custom experiment ``runner(config, *, seed, out, progress, figures,
     #: on_layer) -> dict`` for presets whose protocol is not the layered one
     runner: Callable | None = None
+    #: preset-specific ``--set`` names (name -> (type, description)) beyond
+    #: :data:`HYPERPARAMETERS`, read by its ``runner``; register them with
+    #: :func:`register_parameters` so that :func:`parse_overrides` knows them
+    parameters: Mapping = field(default_factory=dict)
 
     def with_overrides(self, overrides: Mapping) -> "PresetConfig":
         """A copy with ``--set`` overrides applied and validated (see :func:`parse_overrides`)."""
         hyper = dict(self.hyper)
         for name, value in overrides.items():
-            if name not in HYPERPARAMETERS:
-                raise ConfigError(f"unknown hyperparameter {name!r}; allowed: {', '.join(HYPERPARAMETERS)}")
+            if name not in HYPERPARAMETERS and name not in self.parameters:
+                allowed = ", ".join([*HYPERPARAMETERS, *self.parameters])
+                raise ConfigError(f"unknown hyperparameter {name!r} for preset {self.name!r}; allowed: {allowed}")
             hyper[name] = value
         new = dataclasses.replace(self, hyper=hyper)
         new.layer_hyper()  # validates
@@ -114,7 +119,7 @@ class PresetConfig:
               f"layers = {n!r}: must be an integer >= 1")
         out = [dict() for _ in range(n)]
         for name, value in hyper.items():
-            if name == "layers":
+            if name == "layers" or name not in HYPERPARAMETERS:
                 continue
             typ = HYPERPARAMETERS[name][0]
             values = list(value) if isinstance(value, (list, tuple)) else [value] * n
@@ -141,6 +146,8 @@ class PresetConfig:
 
 
 def _coerce(name, value, typ):
+    if typ is str:
+        return str(value)
     if isinstance(value, str):
         try:
             value = typ(value) if typ is int else float(value)
@@ -157,6 +164,29 @@ def _coerce(name, value, typ):
     return float(value)
 
 
+#: ``--set`` names that some presets accept beyond :data:`HYPERPARAMETERS`
+#: (name -> (type, description)); each preset lists its own in ``PresetConfig.parameters``
+EXTRA_PARAMETERS: dict[str, tuple[type, str]] = {}
+#: modules that register presets and tasks when imported, loaded on a failed lookup
+PLUGINS = ("toolkit.circuit",)
+
+
+def register_parameters(params: Mapping) -> None:
+    """Make preset-specific ``--set`` names known to :func:`parse_overrides`."""
+    EXTRA_PARAMETERS.update(params)
+
+
+def _load_plugins() -> None:
+    import importlib
+
+    for module in PLUGINS:
+        try:
+            importlib.import_module(module)
+        except ModuleNotFoundError as exc:  # an absent plugin; a broken one still raises
+            if exc.name != module:
+                raise
+
+
 def parse_overrides(items) -> dict:
     """Parse ``NAME=VALUE`` strings (``VALUE`` a number or a comma-separated list)."""
     out = {}
@@ -164,9 +194,11 @@ def parse_overrides(items) -> dict:
         if "=" not in item:
             raise ConfigError(f"--set {item!r}: expected NAME=VALUE, e.g. --set N=100")
         name, raw = (s.strip() for s in item.split("=", 1))
-        if name not in HYPERPARAMETERS:
+        if name not in HYPERPARAMETERS and name not in EXTRA_PARAMETERS:
+            _load_plugins()
+        if name not in HYPERPARAMETERS and name not in EXTRA_PARAMETERS:
             raise ConfigError(f"--set {name}: unknown hyperparameter; allowed: {', '.join(HYPERPARAMETERS)}")
-        typ = HYPERPARAMETERS[name][0]
+        typ = (HYPERPARAMETERS.get(name) or EXTRA_PARAMETERS[name])[0]
         parts = [s.strip() for s in raw.split(",")]
         if not raw or any(not s for s in parts):
             raise ConfigError(f"--set {name}={raw}: give a value")
@@ -261,12 +293,16 @@ def task(name: str, plant=None):
         the reference is computed from the nominal plant.
     """
     if name not in TASK_BUILDERS:
+        _load_plugins()
+    if name not in TASK_BUILDERS:
         raise ConfigError(f"unknown task {name!r}; choose from {', '.join(TASK_BUILDERS)}")
     nominal, reference = TASK_BUILDERS[name]()
     return (plant or nominal), reference
 
 
 def get_preset(name: str) -> PresetConfig:
+    if name not in PRESETS:
+        _load_plugins()
     if name not in PRESETS:
         raise ConfigError(f"unknown preset {name!r}; choose from {', '.join(PRESETS)}")
     return PRESETS[name]
@@ -345,7 +381,8 @@ def run_preset(preset: str | PresetConfig, *, seed=0, overrides: Mapping | None 
     overrides : mapping, optional
         Hyperparameters in the paper's symbols (validated; :class:`ConfigError`).
     out : path, optional
-        Directory for ``result.json`` and the figures.
+        Directory for ``result.json``, the figures and the fitted controller
+        (``controller.json`` + ``controller.npz``, see :func:`toolkit.rc.save_controller`).
     progress : bool
         Progress bars for the long phases.
     figures : bool
@@ -401,6 +438,11 @@ def run_preset(preset: str | PresetConfig, *, seed=0, overrides: Mapping | None 
             from .figures import preset_figures
 
             result["figures"] = [p.name for p in preset_figures(config, ctrl, plant, reference, out)]
+        if ctrl.layers_:
+            from .rc import save_controller
+
+            save_controller(ctrl, out / "controller")
+            result["controller"] = "controller.json"
         write_json(out / "result.json", result)
     return result
 
