@@ -51,6 +51,9 @@ class LoopState:
     rng_y, rng_x : numpy.random.Generator
         The measurement and process noise streams (separate, so that a run split
         into phases draws exactly the numbers of the unsplit run).
+    controller_state : tuple or None
+        ``(id(controller), state)`` of a sampled controller, carried to a following
+        phase with the same controller (another controller starts from its reset).
     """
 
     t: float
@@ -63,6 +66,7 @@ class LoopState:
     noise_y: np.ndarray
     rng_y: np.random.Generator
     rng_x: np.random.Generator
+    controller_state: Any = None
 
     def copy(self) -> "LoopState":
         return replace(self, x=self.x.copy(), hx=self.hx.copy(), hy=self.hy.copy(),
@@ -339,8 +343,10 @@ def simulate(plant, controller=None, reference=None, *, duration: float, state: 
               f"controller {type(controller).__name__} has no sample period dt")
         n_hold = steps_of(controller.dt, h, f"{type(controller).__name__}.dt")
         check(n_hold >= 1, f"controller dt = {controller.dt}: must be at least the step h = {h}")
-        cstate = getattr(state, "controller_state", None)
-        if cstate is None:
+        carried = state.controller_state
+        if carried is not None and carried[0] == id(controller):
+            cstate = carried[1]
+        else:
             cstate = controller.reset(seed=None)
     if backend == "numba":
         kernel = kernel_for(plant).run_chunk
@@ -424,9 +430,8 @@ def simulate(plant, controller=None, reference=None, *, duration: float, state: 
     # split the reservoir states back into layers
     u_out = pack.unpack_state(u)
     final = LoopState(t=t0 + k * h, x=x, hx=hx, hx_pos=int(hx_pos), hy=hy, hy_pos=int(hy_pos),
-                      u=u_out, noise_y=noise_cur, rng_y=rng_y, rng_x=rng_x)
-    if sampled:
-        final.controller_state = cstate  # carried to a following phase with the same controller
+                      u=u_out, noise_y=noise_cur, rng_y=rng_y, rng_x=rng_x,
+                      controller_state=(id(controller), cstate) if sampled else None)
     return Trajectory(t=t_rec, x=rec_x[:rec], y=rec_y[:rec], v=rec_v[:rec], r=r_rec,
                       v_layers=rec_vl[:rec], status=status, t_diverged=t_div, final_state=final,
                       phases=[(label, t0, t0 + k * h)] if label else [], steps=k, wall_seconds=wall)
