@@ -37,29 +37,37 @@ def _tanh(a):
 def _reservoir_rhs(u, du, a_in, b_in, offs, aoffs, Wa, bias, inv_c, i, m):
     """du = (tanh(W u + W_in^y a + W_in^r b + bias) - u) / c for layer i.
 
-    ``Wa`` holds each layer's ``W`` and ``W_in`` side by side, shape ``(n, n + 2m)``;
-    local views keep the inner loops contiguous so that LLVM vectorises them.
+    ``Wa`` holds each layer's ``[W | W_in]`` *transposed*, shape ``(n + 2m, n)``: the
+    pre-activation is accumulated column by column (``pre += A[c] * z[c]``), a
+    contiguous, vectorised update with no horizontal sums (measured 1.5x faster than
+    row-wise dot products for 4 x 50 nodes). ``pre`` is allocated here, not passed
+    in: a fresh array cannot alias the weights, which is what lets LLVM vectorise.
     """
     o0 = offs[i]
     n = offs[i + 1] - o0
-    w = n + 2 * m
     ul = u[o0:o0 + n]
     dul = du[o0:o0 + n]
-    bl = bias[o0:o0 + n]
-    Wl = Wa[aoffs[i]:aoffs[i] + n * w].reshape((n, w))
+    At = Wa[aoffs[i]:aoffs[i] + (n + 2 * m) * n].reshape((n + 2 * m, n))
+    pre = np.empty(n)
+    for r in range(n):
+        pre[r] = bias[o0 + r]
+    for c in range(n):
+        uc = ul[c]
+        for r in range(n):
+            pre[r] += At[c, r] * uc
+    for c in range(m):
+        ac = a_in[c]
+        bc = b_in[c]
+        for r in range(n):
+            pre[r] += At[n + c, r] * ac + At[n + m + c, r] * bc
     ic = inv_c[i]
     for r in range(n):
-        acc = bl[r]
-        for c in range(n):
-            acc += Wl[r, c] * ul[c]
-        for c in range(m):
-            acc += Wl[r, n + c] * a_in[c] + Wl[r, n + m + c] * b_in[c]
-        dul[r] = (_tanh(acc) - ul[r]) * ic
+        dul[r] = (_tanh(pre[r]) - ul[r]) * ic
 
 
 @numba.njit(cache=True, fastmath=True)
 def _deriv(x, u, xd, ydel, rr, ve, noise, p, offs, aoffs, oofs, Wa, bias, inv_c,
-           Wout, mode, dx, du, v, y, vl, z):
+           Wout, mode, dx, du, v, y, vl):
     """Right-hand side of the whole loop at one stage; fills dx, du, v, y and vl."""
     L = mode.shape[0]
     m = y.shape[0]
@@ -108,10 +116,6 @@ def run_chunk(x, hx, hx_pos, hy, hy_pos, u, p, offs, aoffs, oofs, Wa, bias, inv_
     xd0 = np.empty(nx); xdm = np.empty(nx); xd1 = np.empty(nx)
     yd0 = np.empty(m); ydm = np.empty(m); yd1 = np.empty(m)
     v = np.empty(l); y = np.empty(m); vl = np.zeros((max(L, 1), l))
-    nmax = 0
-    for i in range(L):
-        nmax = max(nmax, offs[i + 1] - offs[i])
-    z = np.empty(nmax + 2 * m)
     t0 = 0
     if train_layer >= 0:
         t0 = offs[train_layer]
@@ -138,7 +142,7 @@ def run_chunk(x, hx, hx_pos, hy, hy_pos, u, p, offs, aoffs, oofs, Wa, bias, inv_
         ny = noise_y[k]
         # stage 1
         _deriv(x, u, xd0 if D > 0 else x, yd0, r_half[2 * k], ve_half[2 * k], ny, p, offs, aoffs,
-               oofs, Wa, bias, inv_c, Wout, mode, k1x, k1u, v, y, vl, z)
+               oofs, Wa, bias, inv_c, Wout, mode, k1x, k1u, v, y, vl)
         if rec_every > 0 and (k0 + k) % rec_every == 0:
             for j in range(nx):
                 rec_x[rec, j] = x[j]
@@ -156,21 +160,21 @@ def run_chunk(x, hx, hx_pos, hy, hy_pos, u, p, offs, aoffs, oofs, Wa, bias, inv_
         for j in range(NU):
             us[j] = u[j] + 0.5 * h * k1u[j]
         _deriv(xs, us, xdm if D > 0 else xs, ydm, r_half[2 * k + 1], ve_half[2 * k + 1], ny, p,
-               offs, aoffs, oofs, Wa, bias, inv_c, Wout, mode, k2x, k2u, v, y, vl, z)
+               offs, aoffs, oofs, Wa, bias, inv_c, Wout, mode, k2x, k2u, v, y, vl)
         # stage 3
         for j in range(nx):
             xs[j] = x[j] + 0.5 * h * k2x[j]
         for j in range(NU):
             us[j] = u[j] + 0.5 * h * k2u[j]
         _deriv(xs, us, xdm if D > 0 else xs, ydm, r_half[2 * k + 1], ve_half[2 * k + 1], ny, p,
-               offs, aoffs, oofs, Wa, bias, inv_c, Wout, mode, k3x, k3u, v, y, vl, z)
+               offs, aoffs, oofs, Wa, bias, inv_c, Wout, mode, k3x, k3u, v, y, vl)
         # stage 4
         for j in range(nx):
             xs[j] = x[j] + h * k3x[j]
         for j in range(NU):
             us[j] = u[j] + h * k3u[j]
         _deriv(xs, us, xd1 if D > 0 else xs, yd1, r_half[2 * k + 2], ve_half[2 * k + 2], ny, p,
-               offs, aoffs, oofs, Wa, bias, inv_c, Wout, mode, k4x, k4u, v, y, vl, z)
+               offs, aoffs, oofs, Wa, bias, inv_c, Wout, mode, k4x, k4u, v, y, vl)
         ok = True
         for j in range(nx):
             x[j] += h / 6.0 * (k1x[j] + 2.0 * k2x[j] + 2.0 * k3x[j] + k4x[j]) + noise_x[k, j]

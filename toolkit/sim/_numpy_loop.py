@@ -40,7 +40,7 @@ def make_run_chunk(plant):
         blocks = []
         for i in range(L):
             nn = offs[i + 1] - offs[i]
-            Wl = Wa[aoffs[i]:aoffs[i] + nn * (nn + 2 * m)].reshape(nn, nn + 2 * m)
+            Wl = Wa[aoffs[i]:aoffs[i] + nn * (nn + 2 * m)].reshape(nn + 2 * m, nn).T
             blocks.append((slice(offs[i], offs[i + 1]), Wl[:, :nn], Wl[:, nn:nn + m], Wl[:, nn + m:],
                            bias[offs[i]:offs[i + 1]], inv_c[i],
                            Wout[oofs[i]:oofs[i] + l * nn].reshape(l, nn), mode[i]))

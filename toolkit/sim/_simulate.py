@@ -209,7 +209,7 @@ class _Layers:
     """Reservoir layers flattened into the kernel's arrays.
 
     Layer ``i`` holds nodes ``offs[i]:offs[i+1]`` of the state; ``Wa`` stores its
-    ``[W | W_in]`` (``N x (N + 2m)``) from ``aoffs[i]`` and ``Wout`` its readout from
+    ``[W | W_in]^T`` (``(N + 2m) x N``) from ``aoffs[i]`` and ``Wout`` its readout from
     ``oofs[i]`` (zeros for a training layer, whose output is not applied).
     """
 
@@ -234,7 +234,7 @@ class _Layers:
         offs = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
         aoffs = np.concatenate([[0], np.cumsum([n * (n + 2 * m) for n in sizes])]).astype(np.int64)
         oofs = np.concatenate([[0], np.cumsum([n * n_inputs for n in sizes])]).astype(np.int64)
-        Wa = [np.hstack([lay.W, lay.W_in]).astype(float).ravel() for lay in layers]
+        Wa = [np.vstack([lay.W.T, lay.W_in.T]).astype(float).ravel() for lay in layers]
         bias = [np.asarray(lay.b, float) for lay in layers]
         Wout = []
         for lay, mode in zip(layers, modes):
