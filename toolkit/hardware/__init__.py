@@ -5,7 +5,14 @@ state: the fixed-point deep ESN of the paper's circuit experiment (32-bit words,
 tanh table, forward Euler at the 1 MHz clock), the ADC/DAC/V-to-I chain around it, and
 exporters of the design to C and to ``$readmemh`` memory files.
 
->>> from toolkit.hardware import QFormat, TanhLUT, FixedPointESN
+The loop: :class:`HardwareModel` wraps any controller of the shared protocol (LQR, NMPC
+with its solve time as latency, delayed feedback, ...) in the board's sampling,
+quantisation and latency; around a :class:`FixedPointController` it runs a compiled
+kernel of the whole loop (circuit RK4 from the plant's CasADi model, ADC, integer ESN
+tick, DAC, latency ring, V-to-I). :class:`HardwareDeepESN` trains the layers with the
+fixed-point reservoirs in that loop, as on the board.
+
+>>> from toolkit.hardware import QFormat, TanhLUT, FixedPointESN, HardwareModel
 """
 
 from toolkit.hardware._converters import ADC, DAC, DACState, VoltageToCurrent
@@ -14,13 +21,21 @@ from toolkit.hardware._fixed import OVERFLOW_MODES, ROUNDING_MODES, OverflowCoun
 from toolkit.hardware._fpga_esn import FixedPointESN, FixedPointState
 from toolkit.hardware._latency import Latency, LatencyState
 from toolkit.hardware._lut import TanhLUT
+from toolkit.hardware._model import FixedPointController, HardwareModel, HardwareState, ticks_of
+from toolkit.hardware._emulate import EmulatorState, initial_emulator_state
+from toolkit.hardware._layered import HardwareDeepESN, weight_format
 
 __all__ = [
     "ADC",
     "DAC",
     "DACState",
+    "EmulatorState",
+    "FixedPointController",
     "FixedPointESN",
     "FixedPointState",
+    "HardwareDeepESN",
+    "HardwareModel",
+    "HardwareState",
     "Latency",
     "LatencyState",
     "OVERFLOW_MODES",
@@ -31,6 +46,9 @@ __all__ = [
     "VoltageToCurrent",
     "export_c_header",
     "export_mem",
+    "initial_emulator_state",
     "read_hex",
     "resource_estimate",
+    "ticks_of",
+    "weight_format",
 ]

@@ -1,0 +1,118 @@
+"""Emulation speed of the circuit-fpga loop: simulated seconds per wall second on one core.
+
+Run: ``python benchmarks/bench_circuit.py [--seconds 0.5]`` (about a minute). Every
+figure is measured in this run; the ratios are against references run alongside.
+
+The target is 10% of real time: 1e5 clock ticks per second, each tick one ADC sample,
+one fixed-point tick of both 30-node reservoirs, the DAC, the latency ring and ten RK4
+steps of the circuit at h = 0.1 us. Measured:
+
+- the compiled loop (``HardwareModel.run`` of a ``FixedPointController``) controlling
+  the circuit with the two trained layers of ``circuit-fpga`` for ``--seconds`` of
+  circuit time, records every tick: wall and CPU (process) time -- the kernel is a
+  single thread, so CPU time is its time on one core even when the machine is shared;
+- the same loop with the reservoirs switched off (the circuit's share of a tick);
+- the Python path of the same loop (``HardwareModel`` stepping ``FixedPointESN`` through
+  ``toolkit.sim.simulate``), over 2 ms: the speed-up of the kernel;
+- the floating-point twin (``circuit-switch``: toolkit.rc's compiled kernel, reservoirs
+  integrated with the circuit at 0.1 us), over the same circuit time;
+- the whole ``desn run circuit-fpga`` preset (5 realisations x 30 periods): its
+  ``emulation.real_time_factor`` and its total wall time.
+
+Prints a table; exits 1 if the compiled loop is below 10% of real time on CPU time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import sys
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+
+import toolkit.circuit as circuit  # noqa: E402
+from toolkit.hardware import HardwareModel  # noqa: E402
+from toolkit.presets import PRESETS, run_preset  # noqa: E402
+from toolkit.sim import simulate  # noqa: E402
+
+
+class _Shim:
+    """The FixedPointController, hidden from the compiled path."""
+
+    def __init__(self, ctrl):
+        self.c, self.n_inputs, self.n_outputs = ctrl, ctrl.n_inputs, ctrl.n_outputs
+        self.dt, self.needs = ctrl.dt, ctrl.needs
+
+    def reset(self, seed=None):
+        return self.c.reset(seed)
+
+    def step(self, state, t, y, reference):
+        return self.c.step(state, t, y, reference)
+
+
+def timed(fn):
+    w, c = time.perf_counter(), time.process_time()
+    out = fn()
+    return out, time.perf_counter() - w, time.process_time() - c
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=0.5, help="circuit seconds of the kernel runs")
+    ap.add_argument("--no-preset", action="store_true", help="skip the whole-preset run")
+    args = ap.parse_args(argv)
+    print(f"# {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, "
+          f"Python {platform.python_version()}, load {os.getloadavg()[0]:.1f}")
+    config = PRESETS["circuit-fpga"].with_overrides({"realisations": 1, "repetitions": 1})
+    s = circuit.circuit_settings(config)
+    real = circuit.run_realisation(config, s, 0, np.random.SeedSequence(0))
+    ctrl = real.design
+    hw, *_ = circuit.build_hardware(s)
+    hw, *_ = circuit.build_hardware(s, noise_rms=circuit.noise_sigma(s["noise_floor"], hw.adc))
+    hw = hw.with_controller(ctrl)
+    plant = circuit.circuit_plant()
+    ref = circuit.switching_reference(plant)
+    state = real.phases[-1].final_state
+    hw.run(plant, ref, duration=1e-4, state=state)  # compiled and cached
+    T = args.seconds
+    rows = []
+    tr, w, c = timed(lambda: hw.run(plant, ref, duration=T, state=state))
+    assert tr.status == "ok"
+    rows.append(("compiled loop, 2 layers in control", T, w, c))
+    _, w0, c0 = timed(lambda: hw.run(plant, ref, duration=T, state=state, modes=[2, 2]))
+    rows.append(("compiled loop, reservoirs off (circuit only)", T, w0, c0))
+    Tp = 2e-3
+    py = hw.with_controller(_Shim(ctrl))
+    _, wp, cp = timed(lambda: py.run(plant, ref, duration=Tp, x0=tr.final_state.x, seed=0))
+    rows.append(("Python path (FixedPointESN via simulate)", Tp, wp, cp))
+    float_ctrl = circuit.run_realisation(PRESETS["circuit-switch"].with_overrides(
+        {"realisations": 1, "repetitions": 1}), s, 0, np.random.SeedSequence(0)).design
+    p_noisy = plant.replace(measurement_noise=circuit.noise_sigma(s["noise_floor"]))
+    simulate(p_noisy, float_ctrl, ref, duration=1e-4, record_every=10)
+    _, wf, cf = timed(lambda: simulate(p_noisy, float_ctrl, ref, duration=T, record_every=10))
+    rows.append(("float twin (circuit-switch kernel, h = 0.1 us)", T, wf, cf))
+    print(f"{'loop':48s} {'circuit s':>9s} {'wall s':>8s} {'cpu s':>8s} {'RTF wall':>9s} "
+          f"{'RTF cpu':>8s} {'ticks/s (cpu)':>14s}")
+    for name, sim, w_, c_ in rows:
+        print(f"{name:48s} {sim:9.4f} {w_:8.3f} {c_:8.3f} {sim / w_:9.3f} {sim / c_:8.3f} "
+              f"{sim * 1e6 / c_:14.3g}")
+    rtf = T / c
+    print(f"compiled / Python path: {(T / c) / (Tp / cp):.0f}x; compiled / float twin: "
+          f"{(T / c) / (T / cf):.2f}x; circuit share of a tick: {c0 / c:.0%}")
+    if not args.no_preset:
+        r, w, c = timed(lambda: run_preset("circuit-fpga", seed=0, figures=False))
+        e = r["emulation"]
+        print(f"desn run circuit-fpga (5 x 30 periods): {e['simulated_seconds']:.3f} circuit s, "
+              f"emulation RTF {e['real_time_factor']:.3f} (wall of the kernel calls), whole run "
+              f"{w:.1f} s wall / {c:.1f} s cpu -> {e['simulated_seconds'] / c:.3f} circuit s per cpu s")
+    ok = rtf >= 0.1
+    print(f"target >= 0.1 simulated s per second on one core: {'met' if ok else 'NOT met'} ({rtf:.3f})")
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

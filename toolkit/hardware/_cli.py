@@ -1,0 +1,138 @@
+"""``desn export`` and ``desn circuit-params``: the hardware room's command line.
+
+``desn export PATH`` quantises a saved controller (``PATH.json`` + ``PATH.npz``, e.g. the
+``controller`` that ``desn run circuit-fpga`` writes) into the FPGA's fixed-point design,
+writes it as a C header and as ``.hex``/``.mem`` memory files, and prints the resource
+estimate (multipliers, RAM bits for ``W_out``, LUT size). Every bad value ends as one
+line on stderr and exit status 2 (the ``ConfigError`` convention of :mod:`toolkit.cli`).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from toolkit._errors import check
+
+
+def add_parser(subparsers) -> None:
+    """Add ``export`` and ``circuit-params`` to the ``desn`` sub-commands."""
+    import toolkit.circuit  # noqa: F401 - registers the circuit presets, tasks and --set names
+
+    exp = subparsers.add_parser(
+        "export", help="export a trained controller's fixed-point weights (C header, .hex/.mem) "
+                       "and print the FPGA resource estimate")
+    exp.add_argument("controller", help="base path of a saved controller (PATH.json + PATH.npz)")
+    exp.add_argument("--out", help="output directory (default PATH_export)")
+    exp.add_argument("--word-bits", type=int, default=32, help="word length of every format (32)")
+    exp.add_argument("--frac-bits", type=int, default=24,
+                     help="fraction bits of the state format (24: Q7.24)")
+    exp.add_argument("--lut-bits", type=int, default=10, help="tanh table address bits (10)")
+    exp.add_argument("--lut-range", type=float, default=4.0,
+                     help="tanh table input half-width, a power of two (4)")
+    exp.add_argument("--out-range", type=float, default=None,
+                     help="range of the W_out/v format in the controller's output unit "
+                          "(default: fitted so that v cannot saturate; 8e-3 gives the "
+                          "circuit-fpga board's readout format, word for word)")
+    exp.add_argument("--clock", type=float, default=1e6, help="clock in Hz (1e6)")
+    exp.add_argument("--prefix", default="desn", help="C symbol prefix (desn)")
+    exp.add_argument("--json", action="store_true", help="print the estimate as JSON")
+    exp.set_defaults(func=cmd_export)
+    par = subparsers.add_parser("circuit-params",
+                                help="list the --set names of circuit-switch and circuit-fpga")
+    par.set_defaults(func=cmd_circuit_params)
+
+
+def design_from_controller(path, *, word_bits: int = 32, frac_bits: int = 24, lut_bits: int = 10,
+                           lut_range: float = 4.0, out_range: float | None = None,
+                           clock: float = 1e6):
+    """The fixed-point design of a saved controller.
+
+    Parameters
+    ----------
+    path : path-like
+        Base name of ``PATH.json`` / ``PATH.npz`` (:func:`toolkit.rc.save_controller`).
+    word_bits, frac_bits : int
+        State format ``QFormat(word_bits, frac_bits)``; the weight and readout formats
+        take ``min(word_bits, 64 - word_bits)`` bits.
+    lut_bits : int
+        Address bits of the tanh table.
+    lut_range : float
+        Input half-width of the table.
+    out_range : float, optional
+        Range of the readout format (default fitted to the readout).
+    clock : float
+        Clock in Hz.
+
+    Returns
+    -------
+    (FixedPointESN, controller)
+    """
+    from toolkit.hardware import FixedPointESN, QFormat, TanhLUT
+    from toolkit.rc import load_controller
+
+    check(isinstance(clock, (int, float)) and clock > 0, f"--clock {clock!r}: must be a rate > 0 Hz")
+    state_fmt = QFormat(word_bits, frac_bits)
+    lut = TanhLUT(lut_bits, lut_range, fmt=state_fmt)
+    out_fmt = None
+    if out_range is not None:
+        check(out_range > 0, f"--out-range {out_range!r}: must be > 0")
+        out_fmt = QFormat.fitting(out_range, min(32, 64 - word_bits))
+    ctrl = load_controller(path)
+    layers = ctrl.compiled_layers()
+    esn = FixedPointESN.from_layers(list(layers), state_fmt=state_fmt, out_fmt=out_fmt, lut=lut,
+                                    dt_clk=1.0 / clock)
+    return esn, ctrl
+
+
+def _print_estimate(esn, est: dict) -> None:
+    print(f"design: {esn.n_layers} layer(s) of {', '.join(map(str, esn.sizes))} nodes, "
+          f"m = {esn.n_outputs}, l = {esn.n_inputs}; state {esn.state_fmt}, weights "
+          f"{esn.weight_fmt}, readout {esn.out_fmt}; tanh LUT {esn.lut.address_bits} bits")
+    rows = [
+        ("multipliers (fully parallel tick)", est["multipliers_parallel"]),
+        ("  of which readout W_out u", esn.n_inputs * sum(esn.sizes)),
+        ("18x18 DSP blocks (parallel)", est["dsp18_parallel"]),
+        ("multipliers (one MAC per neuron)", est["multipliers_row_mac"]),
+        ("  cycles per tick / fabric clock", f"{est['cycles_per_tick_row_mac']} / "
+                                             f"{est['fabric_clock_hz_row_mac'] / 1e6:.1f} MHz"),
+        ("RAM bits for W_out", est["W_out_ram_bits"]),
+        ("LUT size (entries x bits = bits)", f"{esn.lut.size} x {esn.lut.fmt.word_bits} = "
+                                             f"{est['lut_bits']}"),
+        ("hard-coded weight bits", est["hardcoded_weight_bits"]),
+        ("state register bits", est["state_register_bits"]),
+        ("accumulator bits (reservoir / readout)", f"{est['accumulator_bits']} / "
+                                                   f"{est['output_accumulator_bits']}"),
+    ]
+    for name, value in rows:
+        print(f"  {name:42s} {value}")
+
+
+def cmd_export(args) -> int:
+    from toolkit.hardware import export_c_header, export_mem, resource_estimate
+
+    esn, _ = design_from_controller(args.controller, word_bits=args.word_bits,
+                                    frac_bits=args.frac_bits, lut_bits=args.lut_bits,
+                                    lut_range=args.lut_range, out_range=args.out_range,
+                                    clock=args.clock)
+    base = Path(args.controller)
+    out = Path(args.out) if args.out else base.with_name(base.name + "_export")
+    header = export_c_header(esn, out / f"{args.prefix}.h", prefix=args.prefix)
+    mem = export_mem(esn, out / "mem")
+    est = resource_estimate(esn)
+    (out / "resources.json").write_text(json.dumps(est, indent=2) + "\n")
+    if args.json:
+        print(json.dumps(est, indent=2))
+    else:
+        _print_estimate(esn, est)
+        print(f"wrote {header}, {len(mem) - 1} arrays as .hex/.mem in {out / 'mem'}, "
+              f"{out / 'resources.json'}")
+    return 0
+
+
+def cmd_circuit_params(args) -> int:
+    from toolkit.circuit import _DEFAULTS, CIRCUIT_PARAMETERS
+
+    for name, (typ, text) in CIRCUIT_PARAMETERS.items():
+        print(f"{name:12s} {typ.__name__:5s} {text} [default {_DEFAULTS[name]!r}]")
+    return 0
