@@ -35,7 +35,6 @@ import numpy as np
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 import toolkit.circuit as circuit  # noqa: E402
-from toolkit.hardware import HardwareModel  # noqa: E402
 from toolkit.presets import PRESETS, run_preset  # noqa: E402
 from toolkit.sim import simulate  # noqa: E402
 

@@ -23,7 +23,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
-from toolkit import Constant, simulate  # noqa: E402
+from toolkit import simulate  # noqa: E402
 from toolkit.presets import build, run_preset  # noqa: E402
 
 

@@ -3,7 +3,7 @@ import json
 import numpy as np
 import pytest
 
-from toolkit import ConfigError, Constant, simulate
+from toolkit import ConfigError, simulate
 from toolkit.presets import build
 from toolkit.rc import load_controller, save_controller
 

@@ -17,7 +17,6 @@ import argparse
 import concurrent.futures as cf
 import itertools
 import json
-import math
 import sys
 import time
 import tomllib

@@ -14,11 +14,6 @@ exceed 63 bits (``FixedPointESN._fast``) is refused with a :class:`ConfigError`.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
-import importlib.util
-import os
-import sys
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,36 +25,23 @@ from toolkit.hardware._fixed import OverflowCounter
 from toolkit.hardware._model import FixedPointController, HardwareModel, ticks_of
 
 _TEMPLATE = Path(__file__).with_name("_kernel_template.py")
-_LOADED: dict[str, object] = {}
 CHUNK = 16384  # ticks per kernel call
 #: the plant's functions are inlined into the tick loop (the circuit is ~70% of a tick)
 PLANT_DECORATOR = '@numba.njit(cache=True, fastmath=True, inline="always", error_model="numpy")'
 
 
-def kernel_for(plant):
-    """The compiled hardware-loop module for ``plant`` (its ``run_ticks``, ``esn_tick``)."""
-    from toolkit.sim import cache_dir
-
-    source = _TEMPLATE.read_text() + "\n\n# ---- generated from the plant's CasADi model ----\n"
+def _inline_sinh(source: str) -> str:
     # sinh by one exponential (an LLVM intrinsic, so the two identical calls the CasADi
     # graph holds are merged): exact to ~1e-16 absolute, which the circuit's terms dwarf
-    source += plant.kernel_source(decorator=PLANT_DECORATOR).replace("math.sinh(", "_sinh(")
-    key = hashlib.sha1(source.encode()).hexdigest()[:16]
-    if key in _LOADED:
-        return _LOADED[key]
-    name = f"desn_hw_kernel_{key}"
-    path = cache_dir() / f"{name}.py"
-    if not path.exists() or path.read_text() != source:
-        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-        with os.fdopen(fd, "w") as fh:
-            fh.write(source)
-        os.replace(tmp, path)
-    spec = importlib.util.spec_from_file_location(name, path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module
-    spec.loader.exec_module(module)
-    _LOADED[key] = module
-    return module
+    return source.replace("math.sinh(", "_sinh(")
+
+
+def kernel_for(plant):
+    """The compiled hardware-loop module for ``plant`` (its ``run_ticks``, ``esn_tick``)."""
+    from toolkit.sim import kernel_for as build
+
+    return build(plant, _TEMPLATE, decorator=PLANT_DECORATOR, transform=_inline_sinh,
+                 prefix="desn_hw_kernel")
 
 
 @dataclass

@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from toolkit._errors import ConfigError, check
+from toolkit._errors import check
 from toolkit.hardware._converters import ADC, DAC, VoltageToCurrent
 from toolkit.hardware._fixed import QFormat
 from toolkit.hardware._fpga_esn import FixedPointESN, FixedPointState

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._errors import ConfigError, check
+from .._errors import check
 from ..sim import LoopState, Tap, Trajectory, initial_state, simulate, steps_of
 from ._exploration import ExplorationInput
 from ._reservoir import Reservoir, ReservoirSpec

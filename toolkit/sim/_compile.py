@@ -29,7 +29,8 @@ def cache_dir() -> Path:
     return path
 
 
-def kernel_for(plant, template: Path | None = None):
+def kernel_for(plant, template: Path | None = None, *, decorator: str | None = None,
+               transform=None, prefix: str = "desn_kernel"):
     """Return the compiled kernel module for ``plant``.
 
     Parameters
@@ -39,13 +40,24 @@ def kernel_for(plant, template: Path | None = None):
         A kernel template that calls ``plant_f``/``plant_g`` (default: the closed-loop
         template of this package, whose entry point is ``run_chunk``). Other rooms
         (the hardware emulator) build their loops the same way.
+    decorator : str, optional
+        The numba decorator line of the generated plant functions (default: see
+        :meth:`Plant.kernel_source`).
+    transform : callable, optional
+        ``transform(source) -> source`` applied to the generated plant code (e.g. to
+        substitute an inlinable implementation of a function).
+    prefix : str
+        Module name prefix in the cache directory.
     """
+    plant_source = plant.kernel_source(decorator) if decorator else plant.kernel_source()
+    if transform is not None:
+        plant_source = transform(plant_source)
     source = Path(template or _TEMPLATE).read_text()
-    source += "\n\n# ---- generated from the plant's CasADi model ----\n" + plant.kernel_source()
+    source += "\n\n# ---- generated from the plant's CasADi model ----\n" + plant_source
     key = hashlib.sha1(source.encode()).hexdigest()[:16]
     if key in _LOADED:
         return _LOADED[key]
-    name = f"desn_kernel_{key}"
+    name = f"{prefix}_{key}"
     path = cache_dir() / f"{name}.py"
     if not path.exists() or path.read_text() != source:
         fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")

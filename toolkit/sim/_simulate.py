@@ -16,7 +16,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from .._errors import ConfigError, DivergenceError, check
-from ..references import Reference, as_reference
+from ..references import as_reference
 from ._compile import kernel_for
 
 CHUNK = 8192  # steps per kernel call: bounds memory, gives progress and divergence checks

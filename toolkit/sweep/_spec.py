@@ -477,7 +477,7 @@ class SweepSpec:
         random = _table("sweep.random", self.random)
         set_("random", {name: _distribution(f"sweep.random.{name}", name, v, reg) for name, v in _names("sweep.random", random, reg)})
         if method != "grid" and not self.random:
-            raise ConfigError(f"sweep.random: nothing to draw; give at least one hyperparameter, e.g. rho = {{ low = 0.5, high = 1.5 }}")
+            raise ConfigError("sweep.random: nothing to draw; give at least one hyperparameter, e.g. rho = { low = 0.5, high = 1.5 }")
         for name in self.fixed:
             if name in self.grid or name in self.random:
                 table = "grid" if name in self.grid else "random"
