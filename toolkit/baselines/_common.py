@@ -333,6 +333,10 @@ def check_bounds(plant, reference, v_max, *, t_span: float | None = None, what: 
         A constant target needs its steady input; a moving reference the model
         feed-forward over ``t_span`` (default: one period of an ellipse, else 20).
     v_max : float, array_like of shape (n_inputs,), or None
+    t_span : float, optional
+        Time span over which a moving reference's feed-forward is sampled.
+    what : str
+        The name of the bound, for the message.
     """
     if v_max is None or reference is None:
         return

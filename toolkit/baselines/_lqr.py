@@ -59,7 +59,8 @@ class LQRController:
         Delay in samples kept in the model (0: none).
     feedforward : {"steady", "model"}
         ``"steady"``: ``v_ff = v_target``; ``"model"``: the full-model feed-forward along
-        the reference (:func:`toolkit.baselines.model_feedforward`).
+        the reference (:func:`toolkit.baselines.model_feedforward`), evaluated at the
+        middle of the hold interval ``t + dt/2``.
     continuous : bool
         Gain from ``control.lqr`` (True) or ``control.dlqr`` on the ZOH model (False).
     v_max : ndarray of shape (n_inputs,), or None
@@ -110,7 +111,8 @@ class LQRController:
         else:
             z_err = x - self.Cinv @ np.asarray(reference(t), float)
         if self.feedforward == "model":
-            v_ff = model_feedforward(self.plant, reference, float(t), self.Cinv, self._ff)
+            # held over [t, t + dt]: the midpoint value is its average to second order
+            v_ff = model_feedforward(self.plant, reference, float(t) + 0.5 * self.dt, self.Cinv, self._ff)
         else:
             v_ff = self.v_target
         v = v_ff - self.K @ z_err

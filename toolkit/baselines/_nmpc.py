@@ -9,7 +9,7 @@ The optimal control problem over ``N`` samples of length ``dt``::
 and, for a delay plant, the delayed state interpolated linearly between the samples
 ``X_{k-D}`` and ``X_{k-D+1}`` (the measured history where ``k - D < 0``): the method
 of steps, exact in the limit ``dt -> h``. ``X^r`` is the reference over the horizon,
-``U^r`` the model feed-forward along it, and ``S`` the Riccati matrix of the sampled
+``U^r`` the model feed-forward along it (at the middle of each hold interval), and ``S`` the Riccati matrix of the sampled
 LQR at the target (the LQR cost-to-go as terminal cost; ``z_N`` is the state with its
 history).
 
@@ -22,16 +22,15 @@ counted in the returned state and the last feasible input is held.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
 
 from .._errors import check
-from ..references import Constant, Reference, as_reference
+from ..references import Constant, Reference
 from ._common import (as_target, bound_vector, check_bounds, check_stabilizable, delay_steps,
-                      discretize,
-                      feedforward_function, reference_rate, sample_steps, state_map,
+                      discretize, feedforward_function, reference_rate, sample_steps, state_map,
                       weight_matrix)
 
 SOLVERS = ("ipopt", "sqp")
@@ -91,7 +90,10 @@ class NMPCController:
     substeps : int, optional
         RK4 steps per sample (default ``dt / plant.h``: the simulator's own map).
     max_iter : int, default 100
-    tol : float, default 1e-8
+    tol : float, optional
+        Convergence tolerance: IPOPT's ``tol`` (default 1e-8), or the SQP method's primal
+        and dual tolerances (default 1e-12; its iterations converge fast enough that the
+        closed loop then reaches the simulator's rounding floor).
 
     Attributes
     ----------
@@ -105,6 +107,7 @@ class NMPCController:
     Examples
     --------
     >>> from toolkit.plants import Lorenz63
+    >>> from toolkit.references import Constant
     >>> plant = Lorenz63()
     >>> mpc = NMPCController(plant, horizon=10, dt=0.02, v_max=50.0, target=plant.positive_uss().x)
     >>> v, state = mpc.step(mpc.reset(), 0.0, plant.positive_uss().x, Constant(plant.positive_uss().x))
@@ -114,7 +117,7 @@ class NMPCController:
 
     def __init__(self, plant, *, horizon: int = 20, dt: float, v_max=None, Q=1.0, R=0.1,
                  target=None, solver: str = "ipopt", substeps: int | None = None,
-                 max_iter: int = 100, tol: float = 1e-8):
+                 max_iter: int = 100, tol: float | None = None):
         tic = time.perf_counter()
         check(isinstance(horizon, (int, np.integer)) and not isinstance(horizon, bool) and horizon > 0,
               f"horizon = {horizon!r}: must be a positive integer number of samples")
@@ -126,6 +129,7 @@ class NMPCController:
               f"substeps = {substeps!r}: must be a positive integer")
         check(isinstance(max_iter, (int, np.integer)) and max_iter >= 1,
               f"max_iter = {max_iter!r}: must be a positive integer")
+        tol = (1e-8 if solver == "ipopt" else 1e-12) if tol is None else tol
         check(tol > 0, f"tol = {tol!r}: must be positive")
         self.plant, self.horizon, self.dt, self.solver = plant, int(horizon), float(dt), solver
         self.substeps, self.max_iter, self.tol = int(substeps), int(max_iter), float(tol)
@@ -145,11 +149,12 @@ class NMPCController:
             model = discretize(plant, x_t, plant.steady_input(x_t), dt=dt)
             check_stabilizable(model.Phi, model.Gamma, discrete=True,
                                where=f"x = {np.array2string(x_t, precision=4, separator=', ')}")
-            _, S, _ = control.dlqr(model.Phi, model.Gamma, model.weight(self.Q), self.R)
-            self.S = np.asarray(S)
+            K, S, _ = control.dlqr(model.Phi, model.Gamma, model.weight(self.Q), self.R)
+            self.S, self._K = np.asarray(S), np.asarray(K)
         else:
-            self.S = np.kron(np.eye(self.D + 1), np.zeros((n, n)))
+            self.S = np.zeros((n * (self.D + 1), n * (self.D + 1)))
             self.S[:n, :n] = self.Q
+            self._K = np.zeros((l, n * (self.D + 1)))
         self._build()
         self.design_seconds = time.perf_counter() - tic
 
@@ -180,7 +185,7 @@ class NMPCController:
             hist = np.tile(x, (D + 1, 1)) if hist is None else np.vstack([x, hist[:-1]])
         p = self._parameters(x, hist, float(t), reference)
         v_ref0 = p[self._ur_slice][:l]
-        w0 = self._warm_start(state, x, p)
+        w0 = self._warm_start(state, x, hist, p)
         args = dict(x0=w0, p=p, lbx=self._lbx, ubx=self._ubx, lbg=0.0, ubg=0.0)
         if state.lam_x is not None:
             args.update(lam_x0=state.lam_x, lam_g0=state.lam_g)
@@ -212,8 +217,8 @@ class NMPCController:
         N, D, dt = self.horizon, self.D, self.dt
         ts = t + dt * np.arange(N + 1)
         Xr = reference(ts) @ self.Cinv.T                                   # (N+1, n)
-        tk = ts[:-1]
-        Xk = Xr[:-1]
+        tk = ts[:-1] + 0.5 * dt  # U_k is held over [t_k, t_k + dt]: feed-forward at the midpoint
+        Xk = reference(tk) @ self.Cinv.T
         Xd = reference(tk - self.plant.delay) @ self.Cinv.T if self.plant.has_delay else Xk
         dX = reference_rate(reference, tk) @ self.Cinv.T
         Ur = np.asarray(self._ffN(Xk.T, dX.T, Xd.T)).T                    # (N, l)
@@ -222,18 +227,38 @@ class NMPCController:
         Zr = reference(t + dt * (N - np.arange(D + 1))) @ self.Cinv.T     # z^r_N, newest first
         return np.concatenate([x, H.ravel(), Xr.ravel(), Ur.ravel(), Zr.ravel()])
 
-    def _warm_start(self, state: NMPCState, x, p) -> np.ndarray:
+    def _warm_start(self, state: NMPCState, x, hist, p) -> np.ndarray:
+        """The shifted previous solution; after a failure or at the first sample, a
+        rollout of the model under the terminal LQR law (a feasible initial guess)."""
         n, l, N = self.plant.n_states, self.plant.n_inputs, self.horizon
-        if state.w is None:
-            X = np.tile(x, (N + 1, 1))
-            U = p[self._ur_slice].reshape(N, l)
-        else:
-            X = state.w[: n * (N + 1)].reshape(N + 1, n)
-            U = state.w[n * (N + 1):].reshape(N, l)
-            X = np.vstack([X[1:], X[-1:]])
-            U = np.vstack([U[1:], U[-1:]])
-            X[0] = x
+        if state.w is None or state.lam_x is None:
+            return self._rollout(x, hist, p)
+        X = state.w[: n * (N + 1)].reshape(N + 1, n)
+        U = state.w[n * (N + 1):].reshape(N, l)
+        X = np.vstack([X[1:], X[-1:]])
+        U = np.vstack([U[1:], U[-1:]])
+        X[0] = x
         return np.concatenate([X.ravel(), U.ravel()])
+
+    def _rollout(self, x, hist, p) -> np.ndarray:
+        n, l, N, D = self.plant.n_states, self.plant.n_inputs, self.horizon, self.D
+        o = n + n * D
+        Xr = p[o:o + n * (N + 1)].reshape(N + 1, n)
+        Ur = p[self._ur_slice].reshape(N, l)
+        path = [h for h in (hist[::-1] if D > 0 else [x])]  # oldest first, ends with x
+        X, U = [x], []
+        for k in range(N):
+            z = np.concatenate([path[-1 - j] - Xr[max(k - j, 0)] for j in range(D + 1)])
+            u = self._clip(Ur[k] - self._K @ z)
+            d0 = path[-1 - D] if D else path[-1]
+            d1 = path[-D] if D else path[-1]
+            xn = np.asarray(self._F(path[-1], u, d0, d1)).ravel()
+            if not np.all(np.isfinite(xn)) or np.max(np.abs(xn)) > self.plant.bound:
+                xn = path[-1]
+            path.append(xn)
+            X.append(xn)
+            U.append(u)
+        return np.concatenate([np.ravel(X), np.ravel(U)])
 
     def _build(self) -> None:
         plant, N, D, M = self.plant, self.horizon, self.D, self.substeps
@@ -262,6 +287,7 @@ class NMPCController:
                 k4 = f(xk + hs * k3, xb)
             xk = xk + hs / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
         F = ca.Function("F", [xs, us, d0, d1], [xk])
+        self._F = F
 
         X = ca.SX.sym("X", n, N + 1)
         U = ca.SX.sym("U", l, N)
@@ -297,7 +323,7 @@ class NMPCController:
                                                        "print_info": False, "error_on_fail": False},
                     "print_header": False, "print_iteration": False, "print_status": False,
                     "print_time": False, "max_iter": self.max_iter, "tol_pr": self.tol,
-                    "tol_du": self.tol, "convexify_strategy": "regularize", "error_on_fail": False}
+                    "tol_du": self.tol, "error_on_fail": False}
         self._nlp = ca.nlpsol("nmpc", "ipopt" if self.solver == "ipopt" else "sqpmethod", nlp, opts)
         self._ffN = feedforward_function(plant).map(N)
         inf = np.inf

@@ -1,0 +1,224 @@
+"""Tests of toolkit.compare: starts, rows, robustness, the report and ``desn compare``."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from toolkit._errors import ConfigError
+from toolkit.compare import (CONTROLLERS, CompareOptions, attractor_starts, compare, get_task,
+                             perturbed, write_report)
+from toolkit.compare._cli import main as compare_main
+from toolkit.plants import Lorenz63, MackeyGlass
+
+REQUIRED = {"controller", "starts", "successes", "final_error", "mean_error", "window", "control_rms",
+            "control_max", "step_seconds_median", "step_seconds_p95", "design_seconds", "needs"}
+
+
+def _quick(name="lorenz-uss", **changes):
+    """A task shortened for tests."""
+    base = dict(duration=6.0, window=2.0, span=60.0)
+    base.update(changes)
+    return get_task(name).replace(**base)
+
+
+def _has_presets():
+    try:
+        import toolkit.presets  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def test_attractor_starts_are_seeded_and_carry_the_history():
+    plant = MackeyGlass()
+    a = attractor_starts(plant, 3, seed=4, transient=100.0, span=300.0)
+    b = attractor_starts(plant, 3, seed=4, transient=100.0, span=300.0)
+    c = attractor_starts(plant, 3, seed=5, transient=100.0, span=300.0)
+    assert [s.t for s in a] == [s.t for s in b] and [s.t for s in a] != [s.t for s in c]
+    for s, r in zip(a, b):
+        np.testing.assert_array_equal(s.hx, r.hx)
+    assert a[0].hx.shape == (171, 1)  # tau / h + 1 samples of history
+    assert np.ptp(a[0].hx) > 0.1  # a genuine (non-constant) history on the attractor
+    assert all(100.0 <= s.t <= 400.0 for s in a)
+
+
+def test_perturbed_plants():
+    lor = Lorenz63()
+    assert perturbed(lor, "rho", 1.1).params.rho == pytest.approx(30.8)
+    mg = MackeyGlass()
+    assert perturbed(mg, "tau", 0.8).delay == pytest.approx(13.6)
+    with pytest.raises(ConfigError, match="tau"):
+        perturbed(lor, "tau", 1.1)
+    with pytest.raises(ConfigError, match="parameter 'gamma2'"):
+        perturbed(mg, "gamma2", 1.1)
+
+
+def test_nominal_comparison_rows_and_report(tmp_path):
+    task = _quick()
+    result = compare(task, controllers=["lqr", "pyragas", "lqr-delay-free"], n_starts=2, studies=())
+    rows = {r["controller"]: r for r in result.rows}
+    assert set(rows) == {"lqr", "pyragas", "lqr-delay-free"}
+    for r in rows.values():
+        assert REQUIRED <= set(r)
+    lqr = rows["lqr"]
+    assert lqr["starts"] == 2 and lqr["successes"] == 2
+    assert lqr["final_error"] < 1e-6 and lqr["window"] == [4.0, 6.0]
+    assert lqr["needs"] == "linearisation" and lqr["design_seconds"] > 0
+    assert 0 < lqr["step_seconds_median"] <= lqr["step_seconds_p95"]
+    assert lqr["step_calls"] == 2 * 600  # every sample of both runs
+    assert rows["pyragas"]["needs"] == "nothing"
+    assert rows["lqr-delay-free"]["starts"] == 0 and "no delay" in rows["lqr-delay-free"]["note"]
+    paths = write_report(result, tmp_path)
+    data = json.loads((tmp_path / "compare.json").read_text())
+    assert data["task"] == "lorenz-uss" and [r["controller"] for r in data["rows"]] == [
+        "lqr", "pyragas", "lqr-delay-free"]
+    assert REQUIRED <= set(data["rows"][0])
+    md = (tmp_path / "compare.md").read_text()
+    assert "| lqr: LQR" in md and "[4, 6]" in md and "error.png" in md
+    assert "<table>" in (tmp_path / "compare.html").read_text()
+    for name in ("trajectories.png", "error.png", "effort.png"):
+        assert (tmp_path / name).stat().st_size > 1000
+    assert len(paths["figures"]) == 3
+
+
+def test_comparison_is_deterministic():
+    task = _quick(duration=2.0, window=1.0)
+    a = compare(task, controllers=["lqr", "etdas"], n_starts=2, seeds=[3], studies=())
+    b = compare(task, controllers=["lqr", "etdas"], n_starts=2, seeds=[3], studies=())
+    for ra, rb in zip(a.rows, b.rows):
+        for key in ("final_error", "mean_error", "control_rms", "control_max", "successes"):
+            assert ra[key] == rb[key]
+
+
+def test_robustness_studies_degrade_the_model_based_design_and_refuse_a_low_bound():
+    task = _quick(mismatch=(("rho", 1.2), ("sigma", 1.2)), noise_levels=(0.01, 0.1, 1.0), bounds=(5.0,))
+    result = compare(task, controllers=["lqr"], n_starts=1, studies=("mismatch", "noise", "bounds"))
+    rob = {(r["study"], r["setting"]): r for r in result.robustness}
+    # designed at the nominal C+, which is no steady state when rho is off: an offset remains
+    assert rob[("mismatch", "rho x1.2")]["mean_error"] > 1.0
+    assert rob[("mismatch", "sigma x1.2")]["mean_error"] < 1e-3  # C+ does not depend on sigma
+    noise = [rob[("noise", f"sigma_y = {s:g}")]["mean_error"] for s in (0.01, 0.1, 1.0)]
+    assert noise[0] < noise[1] < noise[2]
+    assert rob[("bounds", "|v| <= 5")]["successes"] == 1  # saturated LQR still stabilises C+
+    ell = compare(_quick("lorenz-ellipse", bounds=(10.0,)), controllers=["lqr"], n_starts=1,
+                  studies=("bounds",))
+    (row,) = ell.robustness
+    assert row["successes"] is None and row["note"].startswith("infeasible:") and "feed-forward" in row["note"]
+
+
+def test_bad_options_fail_before_any_run():
+    with pytest.raises(ConfigError, match="horizon"):
+        CompareOptions(horizon=0)
+    with pytest.raises(ConfigError, match="symmetric"):
+        compare("lorenz-uss", controllers=["lqr"], options=CompareOptions(Q=np.array([[1, 1, 0], [0, 1, 0], [0, 0, 1.0]])),
+                studies=())
+    with pytest.raises(ConfigError, match="unknown controller"):
+        compare("lorenz-uss", controllers=["lqg"], studies=())
+    with pytest.raises(ConfigError, match="unknown task"):
+        compare("van-der-pol", studies=())
+    with pytest.raises(ConfigError, match="study"):
+        compare("lorenz-uss", controllers=["lqr"], studies=("wind",))
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["lorenz-uss", "--Q", "1,0,0;1,1,0;0,0,1"], ["Q", "symmetric"]),
+    (["lorenz-uss", "--R", "0"], ["R", "positive definite"]),
+    (["lorenz-uss", "--R", "1,-1,1"], ["R", "positive definite"]),
+    (["lorenz-uss", "--horizon", "0"], ["horizon"]),
+    (["lorenz-ellipse", "--controllers", "nmpc", "--v-max", "10"], ["v_max = 10", "feed-forward"]),
+    (["lorenz-uss", "--controllers", "lqg"], ["lqg"]),
+    (["mackey", "--controllers", "lqr"], ["unknown task"]),
+    (["lorenz-uss", "--studies", "wind"], ["wind"]),
+    (["lorenz-uss", "--Q", "one"], ["--Q"]),
+])
+def test_cli_bad_input_is_one_line_and_exit_2(argv, words, capsys, tmp_path):
+    code = compare_main(argv + ["--out", str(tmp_path), "--studies"] if "--studies" not in argv
+                        else argv + ["--out", str(tmp_path)])
+    err = capsys.readouterr().err.strip()
+    assert code == 2
+    lines = err.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("desn compare: error:"), err
+    assert "Traceback" not in err
+    for w in words:
+        assert w in lines[0]
+    assert not (tmp_path / "compare.json").exists()
+
+
+def test_cli_writes_the_report(tmp_path, capsys):
+    code = compare_main(["lorenz-uss", "--controllers", "lqr", "etdas", "--starts", "1", "--studies",
+                         "--out", str(tmp_path), "--quiet", "--no-figures"])
+    assert code == 0
+    data = json.loads((tmp_path / "compare.json").read_text())
+    assert [r["controller"] for r in data["rows"]] == ["lqr", "etdas"]
+    assert data["rows"][0]["successes"] == 1
+    assert "lqr" in capsys.readouterr().out
+
+
+def test_the_lead_cli_knows_compare():
+    cli = pytest.importorskip("toolkit.cli")
+    parser = cli.build_parser()
+    args = parser.parse_args(["compare", "lorenz-uss", "--controllers", "lqr"])
+    assert args.func.__name__ == "main_compare"
+
+
+def test_every_registered_controller_is_described():
+    for name, spec in CONTROLLERS.items():
+        assert spec.name == name and spec.label
+
+
+@pytest.mark.skipif(not _has_presets(), reason="toolkit.presets is not importable: the dESN rows are skipped")
+def test_desn_rows_from_presets():
+    """The deep ESN's later layers act only near the target; its first layer, and the
+    staged controller that switches them on near the target, work from the attractor."""
+    task = _quick(duration=15.0, window=3.0)
+    result = compare(task, controllers=["desn", "desn-layer1", "desn-staged"], n_starts=1, studies=())
+    rows = {r["controller"]: r for r in result.rows}
+    for r in rows.values():
+        assert r["needs"] == "data only" and r["design_seconds"] > 0 and r["step_seconds_median"] > 0
+    assert rows["desn-layer1"]["successes"] == 0 or rows["desn-layer1"]["mean_error"] < 1.0
+    assert rows["desn-staged"]["mean_error"] < 0.05
+    # one training serves the three rows
+    assert rows["desn"]["design_seconds"] == rows["desn-staged"]["design_seconds"]
+
+
+# -- the must-show figures (minutes: pytest -m slow) -------------------------------------
+
+
+@pytest.mark.slow
+def test_must_show_lorenz_uss_from_the_attractor():
+    """LQR (Q = I, R = 0.1 I), NMPC (|v| <= 50) and linear MPC succeed from every start;
+    with |v| <= 10 NMPC still does."""
+    result = compare("lorenz-uss", controllers=["lqr", "nmpc", "linear-mpc"], n_starts=5,
+                     studies=("bounds",))
+    rows = {r["controller"]: r for r in result.rows}
+    for name in ("lqr", "nmpc", "linear-mpc"):
+        assert rows[name]["successes"] == rows[name]["starts"] == 5, rows[name]
+        assert rows[name]["final_error"] < 1e-10
+        assert rows[name]["step_seconds_median"] > 0
+    tight = next(r for r in result.robustness if r["controller"] == "nmpc" and r["setting"] == "|v| <= 10")
+    assert tight["successes"] == 5 and tight["control_max"] <= 10 + 1e-9
+
+
+@pytest.mark.slow
+def test_must_show_mackey_glass_method_of_steps_against_the_delay_free_design():
+    result = compare("mg-uss", controllers=["lqr", "lqr-delay-free"], n_starts=3, studies=())
+    rows = {r["controller"]: r for r in result.rows}
+    assert get_task("mg-uss").design["R"] >= 100
+    assert rows["lqr"]["successes"] == 3 and rows["lqr"]["final_error"] < 1e-4
+    assert rows["lqr-delay-free"]["successes"] == 0 and rows["lqr-delay-free"]["mean_error"] > 0.05
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not _has_presets(), reason="toolkit.presets is not importable")
+def test_must_show_model_mismatch_table():
+    task = get_task("lorenz-uss").replace(mismatch=(("rho", 1.1), ("sigma", 0.8)))
+    result = compare(task, controllers=["lqr", "nmpc", "desn-staged"], n_starts=2, studies=("mismatch",))
+    rob = {(r["controller"], r["setting"]): r for r in result.robustness}
+    # the model-based designs keep an offset where the target is no steady state of the true plant
+    assert rob[("lqr", "rho x1.1")]["mean_error"] > 1.0
+    assert rob[("nmpc", "rho x1.1")]["mean_error"] > 1.0
+    # the dESN, trained on the plant as it is, does not
+    assert rob[("desn-staged", "rho x1.1")]["mean_error"] < 0.1

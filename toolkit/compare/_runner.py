@@ -1,0 +1,536 @@
+"""The comparison: every controller from the same starts on the attractor, by one simulator.
+
+Model-based controllers are designed once on the nominal plant; learned ones (the dESN)
+are trained per seed on the plant as it is. Each run starts from a state of the free
+plant's attractor (with its delay history, for a delay plant), lasts
+``task.duration``, and is scored on the *true* output ``g(x)`` (measurement noise
+excluded): final error, time-averaged error over the last ``task.window``, settling
+time, RMS and peak input. Compute time per control step is the wall time of each
+``step`` call (for a reservoir controller: its Python ``step``, replayed on the
+recorded measurements, although the run itself used the compiled path).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Sequence
+
+import numpy as np
+
+from .._errors import ConfigError, check
+from ..sim import LoopState, simulate
+from ._registry import BuildContext, ControllerSpec, Skip, build_timed, get_controller
+from ._tasks import CompareTask, get_task, perturbed
+
+STUDIES = ("noise", "mismatch", "bounds")
+
+
+# -- measurement harness ----------------------------------------------------------------
+
+
+class Timed:
+    """A sampled controller that records the wall time of each ``step`` into ``sink``.
+
+    Parameters
+    ----------
+    controller : Controller
+        Stepped through its Python ``step`` (a reservoir controller then runs sampled
+        at its ``h_``).
+    sink : list
+        Receives one float (seconds) per call; owned by the caller.
+    """
+
+    def __init__(self, controller, sink: list):
+        self.controller, self.sink = controller, sink
+        dt = getattr(controller, "dt", None)
+        self.dt = dt if dt is not None else getattr(controller, "h_", None)
+        self.n_inputs, self.n_outputs = controller.n_inputs, controller.n_outputs
+        self.needs = controller.needs
+
+    def reset(self, seed=None):
+        return self.controller.reset(seed=seed)
+
+    def step(self, state, t, y, reference):
+        tic = time.perf_counter()
+        out = self.controller.step(state, t, y, reference)
+        self.sink.append(time.perf_counter() - tic)
+        return out
+
+
+def attractor_starts(plant, n: int, *, seed, transient: float, span: float) -> list[LoopState]:
+    """``n`` loop states on the free plant's attractor, at random times.
+
+    The plant runs free from its default ``x0`` for ``transient``, then ``n`` times are
+    drawn uniformly in the following ``span`` (on the grid of ``plant.h``) from
+    ``numpy.random.default_rng(seed)``. Each state carries the plant's delay history.
+
+    Returns
+    -------
+    list of LoopState, in time order
+    """
+    check(isinstance(n, (int, np.integer)) and n >= 1, f"starts = {n!r}: must be a positive integer")
+    free_plant = plant.replace(measurement_noise=0.0, process_noise=0.0)
+    rng = np.random.default_rng(seed)
+    h = plant.h
+    ks = np.sort(rng.integers(0, int(round(span / h)), size=n))
+    state = simulate(free_plant, None, None, duration=transient, record_every=10_000,
+                     seed=0).final_state
+    out, k_prev = [], 0
+    for k in ks:
+        if k > k_prev:
+            state = simulate(free_plant, None, None, duration=(k - k_prev) * h, state=state,
+                             record_every=10_000).final_state
+            k_prev = k
+        out.append(state.copy())
+    return out
+
+
+def _seeded(state: LoopState, plant, ss: np.random.SeedSequence) -> LoopState:
+    """The start with fresh noise streams (and its current measurement noise) from ``ss``."""
+    rng_y, rng_x = (np.random.default_rng(s) for s in ss.spawn(2))
+    noise = rng_y.standard_normal(plant.n_outputs) * plant.measurement_noise
+    return dataclasses.replace(state.copy(), rng_y=rng_y, rng_x=rng_x, noise_y=noise,
+                               controller_state=None)
+
+
+@dataclass
+class Run:
+    """One closed-loop run from one start.
+
+    Attributes
+    ----------
+    t : ndarray, shape (n,)
+        Time since the start.
+    error : ndarray, shape (n,)
+        ``|g(x) - r|`` (true output, noise excluded).
+    y, r : ndarray, shape (n, n_outputs)
+        True output and reference.
+    v : ndarray, shape (n, n_inputs)
+    diverged : bool
+    failures : int
+        Failed solver calls (MPC controllers), else 0.
+    """
+
+    t: np.ndarray
+    error: np.ndarray
+    y: np.ndarray
+    r: np.ndarray
+    v: np.ndarray
+    diverged: bool
+    failures: int = 0
+
+    def final_error(self):
+        return None if self.diverged or not len(self.error) else float(self.error[-1])
+
+    def mean_error(self, window: float):
+        if self.diverged or not len(self.error):
+            return None
+        return float(np.mean(self.error[self.t >= self.t[-1] - window + 1e-9]))
+
+    def settling_time(self, tol: float):
+        if self.diverged:
+            return None
+        bad = np.nonzero(self.error >= tol)[0]
+        if not len(bad):
+            return 0.0
+        return None if bad[-1] == len(self.error) - 1 else float(self.t[bad[-1] + 1])
+
+    def control_rms(self):
+        return float(np.sqrt(np.mean(np.sum(self.v ** 2, axis=1)))) if len(self.v) else None
+
+    def control_max(self):
+        return float(np.max(np.abs(self.v))) if len(self.v) else None
+
+
+def _true_output(plant, x: np.ndarray) -> np.ndarray:
+    if not len(x):
+        return np.zeros((0, plant.n_outputs))
+    return np.asarray(plant.g_fun.map(x.shape[0])(x.T, plant.p)).T.reshape(x.shape[0], -1)
+
+
+def run_from(controller, plant, reference, start: LoopState, *, duration: float,
+             record_every: int, ss: np.random.SeedSequence) -> Run:
+    """Run ``controller`` on ``plant`` from ``start`` for ``duration`` and score it."""
+    state = _seeded(start, plant, ss)
+    traj = simulate(plant, controller, reference, duration=duration, state=state,
+                    record_every=record_every)
+    y = _true_output(plant, traj.x)
+    err = np.linalg.norm(y - traj.r, axis=1)
+    cstate = traj.final_state.controller_state
+    failures = int(getattr(cstate[1], "failures", 0)) if cstate is not None else 0
+    return Run(t=traj.t - start.t, error=err, y=y, r=traj.r, v=traj.v, diverged=traj.diverged,
+               failures=failures)
+
+
+def replay_step_times(controller, runs: Sequence[Run], reference, n: int = 300) -> list[float]:
+    """Wall time of ``controller.step`` on recorded measurements (``n`` calls)."""
+    times: list[float] = []
+    for run in runs:
+        if run.diverged or not len(run.t):
+            continue
+        state = controller.reset(seed=0)
+        for t, y in zip(run.t[:n], run.y[:n]):
+            tic = time.perf_counter()
+            _, state = controller.step(state, float(t), y, reference)
+            times.append(time.perf_counter() - tic)
+        break
+    return times
+
+
+def _median(values):
+    vals = [v for v in values if v is not None]
+    return float(np.median(vals)) if vals else None
+
+
+def _max(values):
+    vals = [v for v in values if v is not None]
+    return float(np.max(vals)) if vals else None
+
+
+def summarise(name: str, spec: ControllerSpec, controller, runs: Sequence[Run], step_times,
+              design_seconds: float | None, task: CompareTask, note: str = "") -> dict:
+    """The row of ``compare.json`` for one controller (medians over the runs)."""
+    ok = [not r.diverged and (r.mean_error(task.window) or np.inf) < task.success_tol for r in runs]
+    settle = [r.settling_time(task.success_tol) for r, good in zip(runs, ok) if good]
+    st = np.asarray(step_times, float)
+    return {
+        "controller": name,
+        "label": spec.label,
+        "starts": len(runs),
+        "successes": int(sum(ok)),
+        "diverged": int(sum(r.diverged for r in runs)),
+        "final_error": _median([r.final_error() for r in runs]),
+        "final_error_max": _max([r.final_error() for r in runs]),
+        "mean_error": _median([r.mean_error(task.window) for r in runs]),
+        "mean_error_max": _max([r.mean_error(task.window) for r in runs]),
+        "window": [task.duration - task.window, task.duration],
+        "settling_time": _median(settle),
+        "control_rms": _median([r.control_rms() for r in runs]),
+        "control_max": _max([r.control_max() for r in runs]),
+        "step_seconds_median": float(np.median(st)) if st.size else None,
+        "step_seconds_p95": float(np.percentile(st, 95)) if st.size else None,
+        "step_calls": int(st.size),
+        "design_seconds": design_seconds,
+        "solver_failures": int(sum(r.failures for r in runs)),
+        "needs": getattr(controller, "needs", None),
+        "note": note,
+    }
+
+
+def _skipped_row(name: str, spec: ControllerSpec, task: CompareTask, reason: str) -> dict:
+    return {"controller": name, "label": spec.label, "starts": 0, "successes": None, "diverged": None,
+            "final_error": None, "final_error_max": None, "mean_error": None, "mean_error_max": None,
+            "window": [task.duration - task.window, task.duration], "settling_time": None,
+            "control_rms": None, "control_max": None, "step_seconds_median": None,
+            "step_seconds_p95": None, "step_calls": 0, "design_seconds": None, "solver_failures": 0,
+            "needs": None, "note": reason}
+
+
+# -- options and results ----------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class CompareOptions:
+    """User overrides of a task's design parameters (``None``: the task's value).
+
+    Attributes
+    ----------
+    Q, R : float or array_like, optional
+        Weights of every model-based design.
+    horizon : int, optional
+        Horizon of both MPCs (samples).
+    v_max : float, optional
+        Input bound of both MPCs in the nominal study.
+    """
+
+    Q: object = None
+    R: object = None
+    horizon: int | None = None
+    v_max: float | None = None
+
+    def __post_init__(self):
+        if self.horizon is not None:
+            check(isinstance(self.horizon, (int, np.integer)) and not isinstance(self.horizon, bool)
+                  and self.horizon > 0,
+                  f"horizon = {self.horizon!r}: must be a positive integer number of samples")
+        if self.v_max is not None:
+            check(np.isfinite(self.v_max) and self.v_max > 0, f"v_max = {self.v_max!r}: must be positive")
+
+    def apply(self, design) -> dict:
+        out = dict(design)
+        for key in ("Q", "R", "v_max"):
+            if getattr(self, key) is not None:
+                out[key] = getattr(self, key)
+        if self.horizon is not None:
+            out["horizon"] = out["lmpc_horizon"] = int(self.horizon)
+        return out
+
+
+@dataclass
+class CompareResult:
+    """Everything ``desn compare`` writes.
+
+    Attributes
+    ----------
+    task : CompareTask
+    rows : list of dict
+        The nominal comparison, one row per controller (see :func:`summarise`).
+    robustness : list of dict
+        One row per study setting and controller.
+    traces : dict
+        ``controller -> Run`` of the first start, for the figures.
+    robust_traces : dict
+        ``(study, setting) -> {controller -> Run}`` of the first start.
+    seeds, n_starts : list of int, int
+    notes : list of str
+    """
+
+    task: CompareTask
+    rows: list
+    robustness: list = field(default_factory=list)
+    traces: dict = field(default_factory=dict)
+    robust_traces: dict = field(default_factory=dict)
+    seeds: list = field(default_factory=list)
+    n_starts: int = 0
+    notes: list = field(default_factory=list)
+    seconds: float = 0.0
+
+    def to_json(self) -> dict:
+        """The content of ``compare.json``."""
+        t = self.task
+        return _clean({
+            "task": t.name,
+            "rows": self.rows,
+            "robustness": self.robustness,
+            "seeds": list(self.seeds),
+            "starts_per_seed": self.n_starts,
+            "duration": t.duration,
+            "window": [t.duration - t.window, t.duration],
+            "success_tol": t.success_tol,
+            "design": {k: v for k, v in t.design.items()},
+            "notes": list(self.notes),
+            "seconds": self.seconds,
+        })
+
+
+def _clean(obj):
+    if isinstance(obj, dict):
+        return {str(k): _clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    if isinstance(obj, (np.floating, float)):
+        return float(obj) if np.isfinite(obj) else None
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, np.ndarray):
+        return _clean(obj.tolist())
+    if isinstance(obj, (str, int, bool)) or obj is None:
+        return obj
+    return repr(obj)
+
+
+# -- the comparison ---------------------------------------------------------------------
+
+
+class _Session:
+    """Caches of one comparison: starts per (plant, seed), learned controllers."""
+
+    def __init__(self, task: CompareTask, nominal, reference, design, seeds, n_starts, log):
+        self.task, self.nominal, self.reference = task, nominal, reference
+        self.design, self.seeds, self.n_starts, self.log = design, list(seeds), n_starts, log
+        self._starts: dict = {}
+        self._learned: dict = {}
+
+    def starts(self, plant, key, seed, n=None) -> list[LoopState]:
+        n = n or self.n_starts
+        k = (key, seed, n)
+        if k not in self._starts:
+            self._starts[k] = attractor_starts(plant, n, seed=seed, transient=self.task.transient,
+                                               span=self.task.span)
+        return self._starts[k]
+
+    def learned(self, spec, plant, key, seed, v_max=None):
+        ctx = BuildContext(self.task, self.nominal, plant, self.reference, self.design, seed,
+                           v_max=v_max, plant_key=key, cache=self._learned)
+        if ("desn", key, seed) not in self._learned:
+            self.log(f"  training the dESN (seed {seed}, plant {key})")
+        return build_timed(spec, ctx)
+
+
+def _evaluate(session: _Session, spec: ControllerSpec, plant, key, *, learn_key=None, v_max=None,
+              n_starts=None, designed=None, time_steps=True, study_id=0):
+    """Run one controller (per seed for a learned one) from every start; return
+    ``(row, first_run)``."""
+    task, ref = session.task, session.reference
+    runs, step_times, design_secs, ctrl, note = [], [], None, None, ""
+    for si, seed in enumerate(session.seeds):
+        starts = session.starts(plant, key, seed, n_starts)
+        if spec.learned:
+            ctrl, design_secs = session.learned(spec, plant, learn_key or key, seed, v_max)
+        elif ctrl is None:
+            ctrl, design_secs = designed
+        compiled = hasattr(ctrl, "compiled_layers")
+        seed_runs = []
+        for i, start in enumerate(starts):
+            ss = np.random.SeedSequence([int(seed), i, study_id])
+            runner = Timed(ctrl, step_times) if (time_steps and not compiled) else ctrl
+            seed_runs.append(run_from(runner, plant, ref, start, duration=task.duration,
+                                      record_every=task.record_every, ss=ss))
+        if compiled and time_steps:
+            step_times.extend(replay_step_times(ctrl, seed_runs, ref))
+        runs.extend(seed_runs)
+    if compiled:
+        note = "step time: the Python step, replayed; the run used the compiled path"
+    row = summarise(spec.name, spec, ctrl, runs, step_times, design_secs, task, note)
+    return row, (runs[0] if runs else None)
+
+
+def compare(task: str | CompareTask, *, controllers: Sequence[str] | None = None,
+            seeds: Sequence[int] = (0,), n_starts: int = 5, options: CompareOptions | None = None,
+            studies: Sequence[str] = STUDIES, robust_controllers: Sequence[str] | None = None,
+            robust_starts: int | None = None, log: Callable[[str], None] | None = None) -> CompareResult:
+    """Compare controllers on a task, nominally and in the robustness studies.
+
+    Parameters
+    ----------
+    task : str or CompareTask
+        ``"lorenz-uss"``, ``"lorenz-ellipse"``, ``"mg-uss"`` (see :data:`TASKS`).
+    controllers : sequence of str, optional
+        Names of :data:`CONTROLLERS` (default: the task's list).
+    seeds : sequence of int
+        Each seed draws its own ``n_starts`` starts on the attractor and trains its own
+        dESN; model-based controllers run from the starts of every seed.
+    n_starts : int
+        Starts per seed.
+    options : CompareOptions, optional
+        Overrides of the design parameters.
+    studies : sequence of {"noise", "mismatch", "bounds"}
+        Robustness studies to run (empty: the nominal comparison only).
+    robust_controllers : sequence of str, optional
+        Controllers of the studies (default: those of ``controllers`` that ran and are in
+        ``task.robust_controllers``).
+    robust_starts : int, optional
+        Starts per seed in the studies (default ``n_starts``).
+    log : callable, optional
+        Receives progress lines.
+
+    Returns
+    -------
+    CompareResult
+
+    Raises
+    ------
+    ConfigError
+        For an unknown task, controller or study, or a bad design parameter (checked by
+        designing every model-based controller before any run).
+    """
+    tic = time.perf_counter()
+    log = log or (lambda msg: None)
+    task = get_task(task) if isinstance(task, str) else task
+    check(isinstance(n_starts, (int, np.integer)) and n_starts >= 1,
+          f"starts = {n_starts!r}: must be a positive integer")
+    seeds = [int(s) for s in seeds]
+    check(len(seeds) >= 1, "seeds: give at least one seed")
+    for s in studies:
+        check(s in STUDIES, f"study {s!r}: choose from {', '.join(STUDIES)}")
+    names = list(controllers) if controllers is not None else list(task.controllers)
+    specs = [get_controller(n) for n in names]
+    options = options or CompareOptions()
+    design = options.apply(task.design)
+    nominal, reference = task.plant_and_reference()
+    session = _Session(task, nominal, reference, design, seeds, n_starts, log)
+    result = CompareResult(task=task, rows=[], seeds=seeds, n_starts=n_starts)
+
+    # design every model-based controller first: a bad option fails before any run
+    designed: dict = {}
+    skipped: dict = {}
+    for spec in specs:
+        reason = spec.applies(task, nominal, reference)
+        if reason:
+            skipped[spec.name] = f"not applicable: {reason}"
+            continue
+        if not spec.learned:
+            ctx = BuildContext(task, nominal, nominal, reference, design, seeds[0])
+            designed[spec.name] = build_timed(spec, ctx)
+    for spec in specs:
+        if spec.name in skipped:
+            result.rows.append(_skipped_row(spec.name, spec, task, skipped[spec.name]))
+            continue
+        log(f"{task.name}: {spec.name}")
+        try:
+            row, first = _evaluate(session, spec, nominal, "nominal", designed=designed.get(spec.name))
+        except Skip as exc:
+            result.rows.append(_skipped_row(spec.name, spec, task, str(exc)))
+            result.notes.append(f"{spec.name}: {exc}")
+            continue
+        result.rows.append(row)
+        result.traces[spec.name] = first
+
+    # robustness studies
+    ran = [s for s in specs if any(r["controller"] == s.name and r["starts"] for r in result.rows)]
+    if robust_controllers is None:
+        wanted = set(task.robust_controllers)
+        rspecs = [s for s in ran if (s.name in wanted if wanted else s.robust)]
+    else:
+        rspecs = [get_controller(n) for n in robust_controllers]
+    for sid, (study, setting, plant, key, learn_key, v_max) in enumerate(
+            _settings(task, nominal, studies), 1):
+        log(f"{task.name}: {study} {setting}")
+        traces = {}
+        for spec in rspecs:
+            reason = spec.applies(task, nominal, reference)
+            base = {"study": study, "setting": setting, "controller": spec.name}
+            if reason:
+                continue
+            try:
+                des = designed.get(spec.name)
+                if study == "bounds" and not spec.learned:
+                    ctx = BuildContext(task, nominal, nominal, reference, design, seeds[0], v_max=v_max)
+                    des = build_timed(spec, ctx)
+                elif des is None and not spec.learned:
+                    ctx = BuildContext(task, nominal, nominal, reference, design, seeds[0])
+                    des = designed[spec.name] = build_timed(spec, ctx)
+                row, first = _evaluate(session, spec, plant, key, learn_key=learn_key,
+                                       v_max=v_max if spec.learned else None,
+                                       n_starts=robust_starts, designed=des, time_steps=False,
+                                       study_id=sid)
+            except ConfigError as exc:  # e.g. a bound below the input the target needs
+                result.robustness.append({**base, "starts": 0, "successes": None, "note": f"infeasible: {exc}"})
+                continue
+            except Skip as exc:
+                result.robustness.append({**base, "starts": 0, "successes": None, "note": str(exc)})
+                continue
+            traces[spec.name] = first
+            result.robustness.append({**base, **{k: row[k] for k in (
+                "starts", "successes", "diverged", "final_error", "mean_error", "mean_error_max",
+                "settling_time", "control_rms", "control_max", "solver_failures", "needs")},
+                "note": row["note"] if spec.learned else ""})
+        result.robust_traces[(study, setting)] = traces
+        xs = np.array([st.x for st in session.starts(plant, key, seeds[0], robust_starts)])
+        if len(xs) > 1 and np.max(np.ptp(xs, axis=0)) < 1e-6 * max(1.0, float(np.max(np.abs(xs)))):
+            result.notes.append(
+                f"{study} {setting}: the free plant is not chaotic here; every start is the same "
+                f"point x = {np.array2string(xs[0], precision=4, separator=', ')}")
+    result.seconds = time.perf_counter() - tic
+    return result
+
+
+def _settings(task: CompareTask, nominal, studies):
+    """``(study, label, true plant, starts key, training key, v_max)`` of every setting.
+
+    Starts are drawn on the noise-free attractor of the true plant; a learned
+    controller trains on the true plant, noise included.
+    """
+    if "noise" in studies:
+        for level in task.noise_levels:
+            yield ("noise", f"sigma_y = {level:g}", nominal.replace(measurement_noise=level),
+                   "nominal", f"noise{level:g}", None)
+    if "mismatch" in studies:
+        for param, factor in task.mismatch:
+            key = f"{param}x{factor:g}"
+            yield ("mismatch", f"{param} x{factor:g}", perturbed(nominal, param, factor), key, key, None)
+    if "bounds" in studies:
+        for b in task.bounds:
+            yield ("bounds", f"|v| <= {b:g}", nominal, "nominal", "nominal", float(b))
