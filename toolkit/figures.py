@@ -17,6 +17,16 @@ def _plt():
     return plt
 
 
+def save_figure(fig, path, dpi: int = 120) -> Path:
+    """Save ``fig`` to ``path`` (parents created) as PNG, close it, return the path."""
+    plt = _plt()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    return path
+
+
 def _phase_lines(ax, phases):
     for label, t0, _ in phases[1:]:
         ax.axvline(t0, color="k", ls="--", lw=0.6, alpha=0.6)

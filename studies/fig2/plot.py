@@ -24,6 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
+from toolkit.figures import save_figure
+
 TITLE = "Fig. 2: errors over (lambda, delta) and (lambda, c) (Mackey-Glass)"
 SWEEPS = ("lambda_delta", "lambda_c")
 #: half-width of the band around lambda = c, as a factor (c within [lambda / 1.5, 1.5 lambda])
@@ -172,11 +174,7 @@ def plot(result_dir, out_png) -> Path:
         ax.set_ylim(_edges(ys)[[0, -1]])
     fig.suptitle("Mackey-Glass USS x = 1: one layer, N = 100 (Table 1 otherwise); median over seeds", fontsize=9)
     fig.tight_layout()
-    out_png = Path(out_png)
-    out_png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_png, dpi=110)
-    plt.close(fig)
-    return out_png
+    return save_figure(fig, out_png, dpi=110)
 
 
 if __name__ == "__main__":

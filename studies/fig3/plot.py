@@ -19,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
+from toolkit.figures import save_figure
+
 TITLE = "Fig. 3: error against reservoir size N (Mackey-Glass)"
 SWEEPS = ("error_vs_N",)
 #: a median control error below this is "controlled" (uncontrolled: 0.19)
@@ -122,11 +124,7 @@ def plot(result_dir, out_png) -> Path:
     ax_c.set_xlabel("reservoir size N")
     ax_i.set_title("Mackey-Glass, one layer: error against N", fontsize=9)
     fig.tight_layout()
-    out_png = Path(out_png)
-    out_png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_png, dpi=120)
-    plt.close(fig)
-    return out_png
+    return save_figure(fig, out_png, dpi=120)
 
 
 if __name__ == "__main__":

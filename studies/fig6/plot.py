@@ -23,6 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
+from toolkit.figures import save_figure
+
 TITLE = "Fig. 6 companion: per-layer control error, deep against one wide layer (Lorenz)"
 SWEEPS = ("deep", "single")
 
@@ -127,11 +129,7 @@ def plot(result_dir, out_png) -> Path:
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7)
     fig.tight_layout()
-    out_png = Path(out_png)
-    out_png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_png, dpi=120)
-    plt.close(fig)
-    return out_png
+    return save_figure(fig, out_png, dpi=120)
 
 
 if __name__ == "__main__":

@@ -21,6 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
+from toolkit.figures import save_figure
+
 TITLE = "Per-layer hyperparameters against shared ones (Lorenz dESN, future work of the paper)"
 SWEEPS = ("c", "rho")
 
@@ -133,11 +135,7 @@ def plot(result_dir, out_png) -> Path:
         ax.legend(fontsize=7, title=sweep, title_fontsize=7)
     np.atleast_1d(axes)[0].set_ylabel("control error (median over seeds)")
     fig.tight_layout()
-    out_png = Path(out_png)
-    out_png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_png, dpi=120)
-    plt.close(fig)
-    return out_png
+    return save_figure(fig, out_png, dpi=120)
 
 
 if __name__ == "__main__":
