@@ -36,23 +36,36 @@ def mg():
     return _runs("mg-uss")
 
 
-def test_lorenz_deep_layers_improve(deep):
-    errs = np.array([[row["control_error"] for row in r["layers"]] for r in deep])
-    assert all(r["status"] == "ok" for r in deep)
-    ratio = errs[:, 0] / errs[:, -1]
-    # The paper reports two orders of magnitude for one typical run. Measured here on
-    # seeds 0-7: in 7 of 8 seeds layer 4 improves on layer 1 by 14x-220x (geometric
-    # mean about 50x); in one seed the first layer settles on a wrong equilibrium
-    # (error ~10) and the later layers, trained on that loop, cannot recover it. The
-    # bounds below catch a regression without pretending to the paper's figure.
-    assert np.sum(ratio >= 10) >= 7
-    controlled = [r["layers"][0]["control_error"] < 1.0 for r in deep]
-    assert sum(controlled) >= 7
-    good = errs[np.array(controlled)]
-    assert np.exp(np.mean(np.log(good[:, 0] / good[:, -1]))) >= 20
-    # every added layer helps on average (geometric mean over those seeds)
-    gm = np.exp(np.mean(np.log(good), axis=0))
-    assert np.all(np.diff(gm) < 0)
+def _ratios(runs):
+    """Per-seed layer-4 / layer-1 control error and the per-layer errors, shape (seeds, layers)."""
+    assert all(r["status"] == "ok" for r in runs)
+    errs = np.array([[row["control_error"] for row in r["layers"]] for r in runs])
+    return errs[:, -1] / errs[:, 0], errs
+
+
+def test_lorenz_deep_two_orders_of_magnitude(deep):
+    ratio, errs = _ratios(deep)
+    # The issue's figure: layer 4 at most 1/100 of layer 1, geometric mean over seeds
+    # 0-7, every seed counted. Measured: 1/111 over all eight; 1/127 to 1/1045 in the
+    # seven seeds whose first layer controls. In seed 3 the first layer settles on a
+    # spurious equilibrium (error ~10) and the later layers, trained around it, cannot
+    # recover; its ratio (~25, a worsening) stays in the mean. On held-out seeds
+    # 100-123 every seed gave 1/152 or better (geometric mean 1/443).
+    assert np.exp(np.mean(np.log(ratio))) <= 1 / 100
+    assert np.sum(ratio <= 1 / 50) >= 7
+    # every added layer helps (geometric mean over the seeds whose first layer controls)
+    good = errs[errs[:, 0] < 1.0]
+    assert len(good) >= 7
+    assert np.all(np.diff(np.exp(np.mean(np.log(good), axis=0))) < 0)
+
+
+def test_lorenz_deep_paper_shared_c_regression():
+    # The paper's literal Fig. 6 configuration (one c = 0.01 for all layers): measured
+    # 1/14 to 1/221 in the seven controlled seeds, geometric mean 1/19 over all eight.
+    ratio, errs = _ratios(_runs("lorenz-deep", c_growth=1.0))
+    assert np.sum(ratio <= 1 / 10) >= 7
+    good = errs[errs[:, 0] < 1.0]
+    assert np.exp(np.mean(np.log(good[:, -1] / good[:, 0]))) <= 1 / 20
 
 
 def test_lorenz_uss_single_layer(uss):

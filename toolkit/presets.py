@@ -6,8 +6,18 @@ shared or per-layer hyperparameters in the paper's symbols, and the protocol
 ``result.json`` dictionary; ``desn run`` is a thin shell over it.
 
 Hyperparameters (the paper's symbols, ``--set NAME=VALUE``): ``N, rho, k, sigma,
-b_mean, b_max, c, delta, lambda, p, T_init, T_train, beta, layers``. Any of them
-but ``delta`` and ``layers`` may be given per layer as a list (``c=0.01,0.02``).
+b_mean, b_max, c, delta, lambda, p, T_init, T_train, beta, layers``, and
+``c_growth``, the ratio of successive layers' time constants. Any of them but
+``delta``, ``layers`` and ``c_growth`` may be given per layer as a list
+(``c=0.01,0.02``).
+
+The deep Lorenz presets depart from the paper in one place: their layers' time
+constants grow as ``c_i = 0.01 * 2**(i - 1)`` (``c_growth = 2``) instead of one
+shared ``c = 0.01``. With the shared ``c`` the fourth layer's error is only about
+1/20 to 1/50 of the first's; later layers control a plant already held near the
+reference, whose residual error is slower than the free plant's, and slower nodes
+give 1/300 to 1/500 (the per-layer study, ``studies/per_layer``; the README gives
+the measurements). ``--set c_growth=1`` restores the paper's shared ``c``.
 """
 
 from __future__ import annotations
@@ -45,9 +55,11 @@ HYPERPARAMETERS: dict[str, tuple[type, str]] = {
     "T_train": (float, "length of each exploration phase (> 0)"),
     "beta": (float, "ridge parameter, time-averaged convention (>= 0)"),
     "layers": (int, "number of reservoir layers (>= 1)"),
+    "c_growth": (float, "ratio of successive layers' time constants: layer i has "
+                        "c * c_growth**(i - 1) (> 0; 1 = one c for all layers)"),
 }
 #: hyperparameters that take one value for all layers (no per-layer list)
-SHARED_ONLY = ("delta", "layers")
+SHARED_ONLY = ("delta", "layers", "c_growth")
 _SHARED_ONLY = SHARED_ONLY
 #: scalar keys of result.json a sweep may record, and the keys of each layer's row
 METRICS = ("uncontrolled_error", "sim_steps_per_second", "wall_seconds", "last_over_first",
@@ -129,6 +141,12 @@ class PresetConfig:
                 raise ConfigError(f"{name} = {value!r}: must be one value shared by all layers")
             for i, val in enumerate(values):
                 out[i][name] = _coerce(name, val, typ)
+        growth = out[0].get("c_growth", 1.0)
+        check(growth > 0, f"c_growth = {growth!r}: must be > 0")
+        for i, hp in enumerate(out):
+            hp["c_growth"] = growth
+            if "c" in hp:
+                hp["c"] = hp["c"] * growth**i
         return out
 
     def controllers(self, seed) -> tuple[list[ESNController], np.random.SeedSequence]:
@@ -208,10 +226,14 @@ def parse_overrides(items) -> dict:
 
 
 _TABLE2 = dict(N=200, rho=0.9, k=20, sigma=0.05, b_mean=0.0, b_max=1.0, c=0.01, delta=0.05,
-               **{"lambda": 0.05}, p=10.0, T_init=25.0, T_train=250.0, beta=1e-8, layers=1)
+               **{"lambda": 0.05}, p=10.0, T_init=25.0, T_train=250.0, beta=1e-8, layers=1,
+               c_growth=1.0)
 _TABLE1 = dict(N=100, rho=1.15, k=10, sigma=1.0, b_mean=0.0, b_max=1.0, c=0.6, delta=0.6,
-               **{"lambda": 0.6}, p=0.1, T_init=100.0, T_train=1500.0, beta=1e-8, layers=1)
-_DEEP = {**_TABLE2, "N": 50, "T_init": 1.0, "T_train": 25.0, "layers": 4}
+               **{"lambda": 0.6}, p=0.1, T_init=100.0, T_train=1500.0, beta=1e-8, layers=1,
+               c_growth=1.0)
+#: Fig. 6 and 7: Table 2 with 4 layers of N = 50 trained for 25 time units each, and
+#: time constants doubling from layer to layer (see the module docstring)
+_DEEP = {**_TABLE2, "N": 50, "T_init": 1.0, "T_train": 25.0, "layers": 4, "c_growth": 2.0}
 
 PRESETS: dict[str, PresetConfig] = {
     "lorenz-uss": PresetConfig(

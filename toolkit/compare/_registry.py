@@ -151,19 +151,23 @@ def _desn_staged(ctx):
     ctrl, secs = _fit_desn(ctx)
     if len(getattr(ctrl, "layers_", ())) < 2:
         raise Skip("the task's dESN has a single layer: the same as the desn row")
-    return _bounded(StagedDeepESN(ctrl, radius=float(ctx.design["staged_radius"])), ctx), secs
+    d = ctx.design
+    staged = StagedDeepESN(ctrl, radius=float(d["staged_radius"]), dwell=float(d.get("staged_dwell", 0.0)))
+    return _bounded(staged, ctx), secs
 
 
 @dataclass(frozen=True, eq=False)
 class StagedDeepESN:
-    """A fitted deep ESN whose first layer alone acts until ``|y - r| < radius``.
+    """A fitted deep ESN whose first layer alone acts until the plant has settled near the target.
 
-    All reservoirs run from the start (so the later ones are synchronised when they
-    are switched on); the outputs of layers 2.. are added from the first sample within
-    ``radius`` of the reference on (latched). This is the situation the paper's
-    protocol trains the later layers in: each is trained and switched on while the
-    earlier ones already hold the plant near the target. Stepped through the Python
-    path, sampled at the controller's ``h_``.
+    All reservoirs run from the start; the outputs of layers 2.. are added once
+    ``|y - r| < radius`` has held for ``dwell`` time units without a break (latched).
+    This is the situation the paper's protocol trains the later layers in: each is
+    trained and switched on while the earlier ones already hold the plant near the
+    target. The dwell lets slow later layers (time constants growing with depth)
+    settle on the near-target inputs before they act; switched on during the fast
+    approach they still carry the far-away past and kick the plant off. Stepped
+    through the Python path, sampled at the controller's ``h_``.
 
     Parameters
     ----------
@@ -171,10 +175,13 @@ class StagedDeepESN:
         Fitted, with at least two layers.
     radius : float
         Switch-on distance ``|y - r(t)|``.
+    dwell : float, default 0
+        How long the plant must stay within ``radius`` first.
     """
 
     controller: object
     radius: float
+    dwell: float = 0.0
 
     @property
     def n_inputs(self) -> int:
@@ -191,16 +198,18 @@ class StagedDeepESN:
     needs = "data only"
 
     def reset(self, seed=None):
-        return (self.controller.reset(seed=seed), False)
+        return (self.controller.reset(seed=seed), False, 0.0)
 
     def step(self, state, t, y, reference):
-        inner, active = state
+        inner, active, inside = state
         if not active:
-            active = float(np.linalg.norm(np.asarray(y, float) - reference(t))) < self.radius
+            near = float(np.linalg.norm(np.asarray(y, float) - reference(t))) < self.radius
+            inside = inside + self.dt if near else 0.0
+            active = near and inside >= self.dwell
         v, inner_new = self.controller.step(inner, t, y, reference)
         if not active:
             v = self.controller.compiled_layers()[0].W_out_ @ inner[0]
-        return np.atleast_1d(v), (inner_new, active)
+        return np.atleast_1d(v), (inner_new, active, inside)
 
 
 def _needs_delay(task, plant, reference):
@@ -236,7 +245,7 @@ CONTROLLERS: dict[str, ControllerSpec] = {
     "desn": ControllerSpec("desn", "deep ESN of toolkit.presets, all layers from the start",
                            _desn, learned=True, robust=False),
     "desn-layer1": ControllerSpec("desn-layer1", "its first layer alone", _desn_layer1, learned=True),
-    "desn-staged": ControllerSpec("desn-staged", "layer 1, all layers once |y - r| < radius",
+    "desn-staged": ControllerSpec("desn-staged", "layer 1, all layers once |y - r| < radius for a dwell time",
                                   _desn_staged, learned=True),
 }
 

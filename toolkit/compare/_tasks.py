@@ -131,7 +131,7 @@ def _fallback_task(name):  # pragma: no cover - used only while toolkit.presets 
 
 _LORENZ_DESIGN = dict(
     Q=1.0, R=0.1, lqr_dt=0.01, mpc_dt=0.02, horizon=20, substeps=2, v_max=50.0,
-    lmpc_dt=0.01, lmpc_horizon=20, staged_radius=1.0,
+    lmpc_dt=0.01, lmpc_horizon=20, staged_radius=1.0, staged_dwell=1.0,
     etdas=dict(K=2.0, T=0.2, R_e=0.5, dt=0.01, switch_on="near", radius=8.0),
     pyragas=dict(K=2.0, T=0.2, R_e=0.0, dt=0.01, switch_on="immediate"),
 )
