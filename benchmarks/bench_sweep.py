@@ -1,29 +1,46 @@
-"""Throughput of the sweep engine: 40 CPU-bound trials of ~0.25 s on 1 and on 2 workers.
+"""Throughput of the sweep engine: a 40-trial sweep on 1 and on 2 local workers.
 
-    python benchmarks/bench_sweep.py [--trials 40] [--seconds 0.25] [--dask] [--sleep]
+    python benchmarks/bench_sweep.py [--trials 40] [--seconds 0.25] [--repeats 3]
+    python benchmarks/bench_sweep.py --preset lorenz-deep [--set T_train=10 ...] [--repeats 1]
+    python benchmarks/bench_sweep.py --sleep | --dask
 
-Prints the wall time and throughput of each run and the ratio 2-worker / 1-worker
-(target >= 1.8x on a 2-core machine), the cores the trials actually obtained (CPU time
-of the trials over wall time: below 2 when other processes share the cores), and
-checks that both runs give the same table.
+Default trials are a CPU-bound pure-Python stand-in of ``--seconds`` each; ``--preset``
+runs real trials instead (``desn sweep``'s default trial function, one seed per trial),
+the sweep a user runs. Each repeat runs the sweep on 1 worker (in this process) and on
+2 worker processes, interleaved so that a slow spell of the machine hits both; the
+ratio of their wall times is printed per repeat and as the median (target >= 1.8x on a
+2-core machine). Start-up of the worker processes is inside the 2-worker time.
+
+The reference, measured in the same run: two bare processes running the stand-in's
+loop side by side against one after the other -- what the cores themselves give
+(shared caches, frequency, a virtual machine's neighbours). ``--sleep`` makes the
+trials sleep instead of compute: the engine's own overhead without any CPU contention.
 ``--dask`` adds a run on a 2-process Dask ``LocalCluster``. Prints, never asserts.
 """
 
 from __future__ import annotations
 
 import argparse
+import multiprocessing
 import os
 import platform
+import statistics
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-from toolkit.sweep import Registry, SweepSpec, run_sweep
+from toolkit.sweep import Registry, SweepSpec, preset_trial, run_sweep
 
 REGISTRY = Registry(presets=("busy",), hyperparameters={"work": int, "x": float, "sleep": float},
                     metrics=("value", "cpu_seconds"), layer_metrics=())
+
+
+def _spin(work: int, v: float) -> float:
+    for _ in range(work):
+        v = (v * 1.000001 + 0.5) % 7.0
+    return v
 
 
 def busy_trial(preset, *, seed, overrides):
@@ -33,8 +50,7 @@ def busy_trial(preset, *, seed, overrides):
     v = float(rng.random()) + overrides["x"]
     if overrides.get("sleep", 0.0) > 0:  # --sleep: the engine's own overhead, without CPU contention
         time.sleep(overrides["sleep"])
-    for _ in range(overrides["work"]):
-        v = (v * 1.000001 + 0.5) % 7.0
+    v = _spin(overrides["work"], v)
     return {"status": "ok", "value": v, "cpu_seconds": time.process_time() - cpu}
 
 
@@ -50,6 +66,22 @@ def calibrate(seconds: float) -> int:
         work *= 4
 
 
+def hardware_scaling(work: int) -> float:
+    """Wall time of two runs of the loop one after the other over two side by side."""
+    t0 = time.perf_counter()
+    _spin(work, 0.1)
+    _spin(work, 0.2)
+    serial = time.perf_counter() - t0
+    ctx = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
+    procs = [ctx.Process(target=_spin, args=(work, 0.1 * (i + 1))) for i in range(2)]
+    t0 = time.perf_counter()
+    for p in procs:
+        p.start()
+    for p in procs:
+        p.join()
+    return serial / (time.perf_counter() - t0)
+
+
 def _load() -> str:
     try:
         return " ".join(f"{x:.2f}" for x in os.getloadavg())
@@ -57,15 +89,16 @@ def _load() -> str:
         return "n/a"
 
 
-def main(argv=None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--trials", type=int, default=40)
-    parser.add_argument("--seconds", type=float, default=0.25, help="CPU time of one trial")
-    parser.add_argument("--dask", action="store_true", help="also run on a 2-process Dask LocalCluster")
-    parser.add_argument("--sleep", action="store_true",
-                        help="trials sleep instead of computing: measures the engine, not the CPUs")
-    args = parser.parse_args(argv)
+def _spec(args):
+    if args.preset:
+        from toolkit.presets import parse_overrides
 
+        fixed = {k: list(v) if isinstance(v, tuple) else v for k, v in parse_overrides(args.set).items()}
+        spec = SweepSpec.from_dict({"sweep": {
+            "name": "bench", "preset": args.preset, "seeds": args.trials, "entropy": 0,
+            "metrics": ["control_error@-1"], "fixed": fixed,
+        }})
+        return spec, preset_trial, f"{args.preset} trials" + (f" with {' '.join(args.set)}" if args.set else "")
     work = 0 if args.sleep else calibrate(args.seconds)
     fixed = {"work": work, "sleep": args.seconds if args.sleep else 0.0}
     spec = SweepSpec.from_dict({"sweep": {
@@ -73,36 +106,68 @@ def main(argv=None) -> None:
         "fixed": fixed, "grid": {"x": [float(i) for i in range(args.trials // 2)]},
     }}, registry=REGISTRY)
     what = "sleeping" if args.sleep else f"CPU-bound, {work} iterations"
-    print(f"{spec.n_trials} trials of ~{args.seconds} s ({what}); {os.cpu_count()} CPUs; "
-          f"Python {platform.python_version()} on {platform.machine()}; load average {_load()}")
+    return spec, busy_trial, f"trials of ~{args.seconds} s ({what})"
 
-    runs = {}
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--trials", type=int, default=40)
+    parser.add_argument("--seconds", type=float, default=0.25, help="CPU time of one stand-in trial")
+    parser.add_argument("--repeats", type=int, default=None, help="default: 3 (stand-in), 1 (--preset)")
+    parser.add_argument("--preset", help="run real trials of this preset, one seed each")
+    parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                        help="with --preset: overrides fixed for every trial")
+    parser.add_argument("--dask", action="store_true", help="also run on a 2-process Dask LocalCluster")
+    parser.add_argument("--sleep", action="store_true",
+                        help="trials sleep instead of computing: measures the engine, not the CPUs")
+    args = parser.parse_args(argv)
+    repeats = args.repeats or (1 if args.preset else 3)
+
+    spec, trial, what = _spec(args)
+    print(f"{spec.n_trials} {what}; {os.cpu_count()} CPUs; Python {platform.python_version()} on "
+          f"{platform.machine()}; load average {_load()}")
+    if args.preset:  # load the compiled kernel here first, as a user's earlier run would have
+        preset_trial(args.preset, seed=np.random.SeedSequence(99), overrides=spec.fixed)
+
+    hw_work = 0 if args.sleep else calibrate(1.0)
+    ratios, hw, tables = [], [], []
+    timing = ("seconds", "cpu_seconds")
     with tempfile.TemporaryDirectory() as tmp:
-        for workers in (1, 2):
-            t0 = time.perf_counter()
-            result = run_sweep(spec, Path(tmp) / f"w{workers}", workers=workers, trial=busy_trial, progress=False)
-            runs[f"{workers} worker{'s' if workers > 1 else ''}"] = (time.perf_counter() - t0, result)
+        for rep in range(repeats):
+            walls = {}
+            for workers in ((1, 2) if rep % 2 == 0 else (2, 1)):
+                t0 = time.perf_counter()
+                result = run_sweep(spec, Path(tmp) / f"r{rep}w{workers}", workers=workers, trial=trial,
+                                   progress=False)
+                walls[workers] = time.perf_counter() - t0
+                tables.append([{k: v for k, v in row.items() if k not in timing} for row in result.table])
+                bad = [row for row in result.table if row["status"] != "ok"]
+                if bad:
+                    print(f"  {len(bad)} trials not ok, e.g. {bad[0]['status']}: {bad[0]['message']}")
+            ratios.append(walls[1] / walls[2])
+            line = (f"repeat {rep + 1}: 1 worker {walls[1]:6.2f} s, 2 workers {walls[2]:6.2f} s "
+                    f"({spec.n_trials / walls[2]:.2f} trials/s): x{ratios[-1]:.2f}")
+            if not args.sleep:
+                hw.append(hardware_scaling(hw_work))
+                line += f"   two bare processes: x{hw[-1]:.2f}"
+            print(line)
         if args.dask:
             from distributed import LocalCluster
 
             with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
                 t0 = time.perf_counter()
                 result = run_sweep(spec, Path(tmp) / "dask", scheduler=cluster.scheduler_address,
-                                   trial=busy_trial, progress=False)
-                runs["dask 2 procs"] = (time.perf_counter() - t0, result)
+                                   trial=trial, progress=False)
+                wall = time.perf_counter() - t0
+            tables.append([{k: v for k, v in row.items() if k not in timing} for row in result.table])
+            print(f"dask, 2 processes: {wall:6.2f} s ({spec.n_trials / wall:.2f} trials/s, cluster start-up excluded)")
 
-    base = None
-    for label, (wall, result) in runs.items():
-        rate = len(result.table) / wall
-        base = base or rate
-        cores = sum(row["cpu_seconds"] for row in result.table) / wall
-        print(f"{label:>13}: {wall:6.2f} s  {rate:6.2f} trials/s  x{rate / base:.2f}  "
-              f"(trial CPU time / wall time = {cores:.2f} cores)")
-    timing = ("seconds", "cpu_seconds")
-    tables = [[{k: v for k, v in row.items() if k not in timing} for row in r.table] for _, r in runs.values()]
     print(f"load average after: {_load()} (other processes on the cores lower the ratio)")
-    ratio = runs["1 worker"][0] / runs["2 workers"][0]
-    print(f"throughput ratio 2 workers / 1 worker: {ratio:.2f}x (target >= 1.8x)")
+    print(f"throughput ratio 2 workers / 1 worker, median of {repeats}: {statistics.median(ratios):.2f}x "
+          f"(target >= 1.8x; each: {', '.join(f'{r:.2f}' for r in ratios)})")
+    if hw:
+        print(f"reference, two bare processes / one: median {statistics.median(hw):.2f}x; "
+              f"engine efficiency {statistics.median(ratios) / statistics.median(hw):.0%}")
     print(f"identical tables: {all(t == tables[0] for t in tables)}")
 
 

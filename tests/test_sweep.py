@@ -79,6 +79,13 @@ def crash_trial(preset, *, seed, overrides):
     return fake_trial(preset, seed=seed, overrides=overrides)
 
 
+def threads_trial(preset, *, seed, overrides):
+    """Reports the worker's BLAS and OpenMP thread settings (-1: unset)."""
+    return {"status": "ok", "layers": [],
+            "uncontrolled_error": float(os.environ.get("OPENBLAS_NUM_THREADS", -1)),
+            "sim_steps_per_second": float(os.environ.get("OMP_NUM_THREADS", -1))}
+
+
 # ----------------------------------------------------------------------------- helpers
 
 BASE = {
@@ -374,6 +381,19 @@ def test_a_trial_that_kills_its_worker_is_recorded_and_the_others_run(tmp_path):
                           progress=False)
     ok = {r["trial_id"]: r["control_error"] for r in result.table if r["status"] == "ok"}
     assert ok == {r["trial_id"]: r["control_error"] for r in reference.table}
+
+
+def test_local_workers_get_one_blas_thread_per_core_unless_the_user_chose(tmp_path, monkeypatch):
+    # two workers with OpenBLAS's default thread per core each oversubscribe two cores
+    monkeypatch.delenv("OPENBLAS_NUM_THREADS", raising=False)
+    monkeypatch.setenv("OMP_NUM_THREADS", "3")
+    spec = spec_of(grid={"N": [50, 100]}, seeds=1, metrics=["uncontrolled_error", "sim_steps_per_second"],
+                   objective=None)
+    result = run_sweep(spec, tmp_path / "out", workers=2, trial=threads_trial, progress=False)
+    expected = max(1, (os.cpu_count() or 1) // 2)
+    assert [row["uncontrolled_error"] for row in result.table] == [expected, expected]
+    assert [row["sim_steps_per_second"] for row in result.table] == [3, 3]  # the user's setting stands
+    assert "OPENBLAS_NUM_THREADS" not in os.environ  # this process's environment is left as it was
 
 
 def test_resume_skips_finished_trials_and_extends_a_grid(tmp_path):

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._errors import check
+from .._threads import single_blas_thread
 from ..sim import LoopState, Tap, Trajectory, initial_state, simulate, steps_of
 from ._exploration import ExplorationInput
 from ._reservoir import Reservoir, ReservoirSpec
@@ -211,6 +212,10 @@ class ESNController:
         -------
         self
         """
+        with single_blas_thread():  # results must not depend on the BLAS thread count
+            return self._fit(plant, reference, previous, state, x0, record_every, progress, keep_states)
+
+    def _fit(self, plant, reference, previous, state, x0, record_every, progress, keep_states):
         self.validate()
         h = plant.h
         steps_of(self.delta, h, "delta")
@@ -400,6 +405,12 @@ class DeepESNController:
             If the loop diverges, ``status_`` is ``"diverged"`` and ``t_diverged_`` set;
             the layers fitted so far are kept.
         """
+        with single_blas_thread():  # results must not depend on the BLAS thread count
+            return self._fit(plant, reference, x0, seed, record_every, progress, on_layer, keep_states,
+                             final_control_time)
+
+    def _fit(self, plant, reference, x0, seed, record_every, progress, on_layer, keep_states,
+             final_control_time):
         fitted, parts, self.report_ = [], [], []
         self.status_, self.t_diverged_ = "ok", None
         state = initial_state(plant, x0=x0, seed=seed, history=steps_of(self.delta, plant.h, "delta"))

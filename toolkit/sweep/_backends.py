@@ -1,8 +1,9 @@
 """Where trials run: in this process, in local worker processes, or on a Dask cluster.
 
 Every backend has ``capacity`` (how many trials it runs at once), ``run(payloads)``
-(a generator of outcomes in order of completion, with at most ``capacity`` trials in
-flight) and ``close(wait)``. A payload is plain data: ``{"trial_id", "preset",
+(a generator of outcomes in order of completion, with at most ``capacity`` trials
+running and as many again queued on the workers, so that a worker never waits for the
+sweep's process to record a result) and ``close(wait)``. A payload is plain data: ``{"trial_id", "preset",
 "overrides", "entropy", "spawn_key"}``; the trial's ``SeedSequence`` is rebuilt from
 it on the worker, so what a trial computes does not depend on where it runs.
 """
@@ -29,6 +30,7 @@ from typing import Any, Callable, Iterable, Iterator, Mapping
 import numpy as np
 
 from toolkit._errors import ConfigError, DivergenceError
+from toolkit._threads import single_blas_thread
 
 _MAX_ARRAY = 10_000  # larger arrays in a result are summarised, not stored
 _MAX_MESSAGE = 500
@@ -57,7 +59,8 @@ def execute_trial(fn: Callable, payload: Mapping[str, Any]) -> dict:
     seed = np.random.SeedSequence(payload["entropy"], spawn_key=tuple(payload["spawn_key"]))
     result, tb = None, None
     try:
-        raw = fn(payload["preset"], seed=seed, overrides=copy.deepcopy(dict(payload["overrides"])))
+        with single_blas_thread():  # the same numbers on every backend (see toolkit._threads)
+            raw = fn(payload["preset"], seed=seed, overrides=copy.deepcopy(dict(payload["overrides"])))
         if not isinstance(raw, Mapping):
             raise TypeError(f"the trial function returned {type(raw).__name__}, expected a dict")
         result = to_jsonable(raw)
@@ -179,12 +182,50 @@ def watch_parent(parent_pid: int, period: float = 0.5) -> None:
     threading.Thread(target=watch, name="desn-sweep-parent-watch", daemon=True).start()
 
 
+#: thread-pool sizes of the numerical libraries, set for local workers unless the user has
+_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "BLIS_NUM_THREADS",
+                "VECLIB_MAXIMUM_THREADS", "NUMEXPR_NUM_THREADS")
+
+
+class _worker_threads:
+    """Context manager: ``_THREAD_VARS`` not set by the user become ``threads`` meanwhile.
+
+    Worker processes started inside inherit them, so that ``workers`` processes with a
+    multi-threaded BLAS each do not oversubscribe the cores (what Dask's nanny and
+    joblib's loky do too).
+    """
+
+    def __init__(self, threads: int):
+        self.threads, self.saved = str(int(threads)), {}
+
+    def __enter__(self):
+        for name in _THREAD_VARS:
+            if name not in os.environ:
+                self.saved[name] = None
+                os.environ[name] = self.threads
+        return self
+
+    def __exit__(self, *exc):
+        for name in self.saved:
+            os.environ.pop(name, None)
+        self.saved.clear()
+
+
 class ProcessBackend:
     """Trials on ``workers`` local processes (``concurrent.futures``, spawn context).
 
-    A worker that dies (segfault, out of memory, ``os._exit``) breaks the pool; the pool
-    is then restarted and the trials that were in flight are rerun one at a time, so the
-    one that kills its worker is recorded as failed and the others run normally.
+    Each worker's BLAS and OpenMP pools get ``max(1, cpu_count // workers)`` threads
+    (unless ``OMP_NUM_THREADS`` and the like are set): OpenBLAS's default of one thread
+    per core makes each of two workers on two cores spin on both, which measured 1.36x
+    instead of 1.9x for 40 ``lorenz-deep`` trials (``benchmarks/bench_sweep.py``); a
+    single run gains nothing from those threads either (6.2 s with two, 6.2 s with one).
+
+    Up to ``2 * workers`` trials are submitted at once: each worker has the next trial
+    queued when it finishes one, while this process writes the result (two ``fsync``
+    calls). A worker that dies (segfault, out of memory, ``os._exit``) breaks the pool;
+    the pool is then restarted and the trials that were submitted are rerun one at a
+    time, so the one that kills its worker is recorded as failed and the others run
+    normally.
     """
 
     def __init__(self, fn: Callable, workers: int):
@@ -196,7 +237,8 @@ class ProcessBackend:
             ) from exc
         self.fn = fn
         self.capacity = int(workers)
-        self.description = f"{workers} local worker processes"
+        self.threads = max(1, (os.cpu_count() or 1) // self.capacity)
+        self.description = f"{workers} local worker processes ({self.threads} BLAS/OpenMP thread{'s' if self.threads > 1 else ''} each)"
         self._context = multiprocessing.get_context("spawn")
         self._pool: ProcessPoolExecutor | None = None
 
@@ -205,7 +247,9 @@ class ProcessBackend:
             pool = ProcessPoolExecutor(max_workers=self.capacity, mp_context=self._context,
                                        initializer=watch_parent, initargs=(os.getpid(),))
             try:  # start every worker now, and check that they can load fn (else every trial fails)
-                for probe in [pool.submit(_probe, self.fn) for _ in range(self.capacity)]:
+                with _worker_threads(self.threads):  # the workers start (spawn) in here
+                    probes = [pool.submit(_probe, self.fn) for _ in range(self.capacity)]
+                for probe in probes:
                     probe.result()
             except BrokenProcessPool as exc:
                 pool.shutdown(wait=True)
@@ -233,12 +277,12 @@ class ProcessBackend:
             self._pool = None
 
     def run(self, payloads: Iterable[Mapping]) -> Iterator[dict]:
-        """Yield outcomes as trials finish, at most ``capacity`` in flight."""
+        """Yield outcomes as trials finish, at most ``2 * capacity`` submitted."""
         pending = deque(payloads)
         suspects: deque = deque()  # in flight when a worker died: rerun alone
         inflight: dict = {}
         while pending or suspects or inflight:
-            source, limit = (suspects, 1) if suspects else (pending, self.capacity)
+            source, limit = (suspects, 1) if suspects else (pending, 2 * self.capacity)
             while source and len(inflight) < limit:
                 if not self._submit(source[0], inflight):
                     break  # the pool broke since the last wait: its futures tell which trials
