@@ -54,6 +54,8 @@ def test_same_seed_same_result(tmp_path):
     ("foo=1", ["foo", "allowed"]),
     ("N=abc", ["N = 'abc'", "integer"]),
     ("layers=0", ["layers = 0", ">= 1"]),
+    ("c_growth=0", ["c_growth = 0", "> 0"]),
+    ("c_growth=1,2", ["c_growth", "shared by all layers"]),
     ("N", ["NAME=VALUE"]),
 ])
 def test_bad_input_is_one_line_and_exit_2(setting, words, tmp_path, capsys):

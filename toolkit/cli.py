@@ -17,10 +17,10 @@ def _fmt(value, spec=".3g"):
 
 
 def _print_table(result: dict, file=sys.stdout) -> None:
-    print(f"{'layer':>5} {'nodes':>5} {'inversion':>10} {'control err':>12} {'rms |v|':>9} "
+    print(f"{'layer':>5} {'nodes':>5} {'c':>7} {'inversion':>10} {'control err':>12} {'rms |v|':>9} "
           f"{'max |v|':>9} {'train s':>8}", file=file)
     for row in result["layers"]:
-        print(f"{row['layer']:>5} {row['nodes']:>5} {_fmt(row['inversion_error']):>10} "
+        print(f"{row['layer']:>5} {row['nodes']:>5} {_fmt(row.get('c')):>7} {_fmt(row['inversion_error']):>10} "
               f"{_fmt(row['control_error']):>12} {_fmt(row['control_rms']):>9} "
               f"{_fmt(row['control_max']):>9} {_fmt(row['train_seconds'], '.2f'):>8}", file=file)
 

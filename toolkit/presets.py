@@ -13,11 +13,12 @@ b_mean, b_max, c, delta, lambda, p, T_init, T_train, beta, layers``, and
 
 The deep Lorenz presets depart from the paper in one place: their layers' time
 constants grow as ``c_i = 0.01 * 2**(i - 1)`` (``c_growth = 2``) instead of one
-shared ``c = 0.01``. With the shared ``c`` the fourth layer's error is only about
-1/20 to 1/50 of the first's; later layers control a plant already held near the
-reference, whose residual error is slower than the free plant's, and slower nodes
-give 1/300 to 1/500 (the per-layer study, ``studies/per_layer``; the README gives
-the measurements). ``--set c_growth=1`` restores the paper's shared ``c``.
+shared ``c = 0.01``. With the shared ``c`` the fourth layer's error is only 1/19 of
+the first's (geometric mean over seeds 0-7; 1/54 over seeds 100-123). The later
+layers control a plant that the earlier ones already hold near the reference, whose
+residual error is slow, and slower nodes invert it better: 1/111 and 1/443 on the
+same seeds (the per-layer study, ``studies/per_layer``; the README gives the
+measurements). ``--set c_growth=1`` restores the paper's shared ``c``.
 """
 
 from __future__ import annotations
@@ -135,10 +136,10 @@ class PresetConfig:
                 continue
             typ = HYPERPARAMETERS[name][0]
             values = list(value) if isinstance(value, (list, tuple)) else [value] * n
-            if len(values) != n:
-                raise ConfigError(f"{name} = {value!r}: give one value or one per layer ({n})")
             if name in _SHARED_ONLY and len(set(values)) > 1:
                 raise ConfigError(f"{name} = {value!r}: must be one value shared by all layers")
+            if len(values) != n:
+                raise ConfigError(f"{name} = {value!r}: give one value or one per layer ({n})")
             for i, val in enumerate(values):
                 out[i][name] = _coerce(name, val, typ)
         growth = out[0].get("c_growth", 1.0)
@@ -241,11 +242,13 @@ PRESETS: dict[str, PresetConfig] = {
         "lorenz-uss", _TABLE2, free_time=0.0, control_time=50.0, window=25.0,
         paper={"inversion_error": 0.50}),
     "lorenz-deep": PresetConfig(
-        "lorenz-deep", "Table 2 with 4 layers of N = 50, training and control phases alternating (Fig. 6)",
+        "lorenz-deep", "Table 2 with 4 layers of N = 50 (c doubling per layer), training and control "
+                       "phases alternating (Fig. 6)",
         "lorenz-uss", _DEEP, free_time=20.0, control_time=10.0, window=5.0,
         paper={"layer4_over_layer1": 0.01}),
     "lorenz-ellipse": PresetConfig(
-        "lorenz-ellipse", "Fig. 7: 4 layers of N = 50 track an ellipse fitted to the positive leaf",
+        "lorenz-ellipse", "Fig. 7: 4 layers of N = 50 (c doubling per layer) track an ellipse fitted "
+                          "to the positive leaf",
         "lorenz-ellipse", _DEEP, free_time=20.0, control_time=10.0, window=5.0,
         final_control_time=30.0, paper={"control_error": 0.13}),
     "mg-uss": PresetConfig(

@@ -314,7 +314,7 @@ class DeepESNController:
     layers_ : tuple of ESNController
         The fitted layers.
     report_ : list of dict
-        Per layer: ``layer, nodes, inversion_error, control_error, control_rms,
+        Per layer: ``layer, nodes, c, inversion_error, control_error, control_rms,
         control_max, train_seconds``.
     history_ : Trajectory
         The whole protocol: free run, then training and control phases.
@@ -458,7 +458,7 @@ class DeepESNController:
 
 
 def layer_report(index: int, layer: ESNController, window: Trajectory) -> dict:
-    """The per-layer row of reports and ``result.json``.
+    """The per-layer row of reports and ``result.json`` (``c`` is the layer's time constant).
 
     Parameters
     ----------
@@ -475,6 +475,7 @@ def layer_report(index: int, layer: ESNController, window: Trajectory) -> dict:
     return {
         "layer": index,
         "nodes": layer.reservoir.N,
+        "c": float(layer.reservoir.c),
         "inversion_error": float(layer.inversion_error_),
         "control_error": control_error(window),
         "control_rms": rms,

@@ -3,9 +3,11 @@
 Every backend has ``capacity`` (how many trials it runs at once), ``run(payloads)``
 (a generator of outcomes in order of completion, with at most ``capacity`` trials
 running and as many again queued on the workers, so that a worker never waits for the
-sweep's process to record a result) and ``close(wait)``. A payload is plain data: ``{"trial_id", "preset",
-"overrides", "entropy", "spawn_key"}``; the trial's ``SeedSequence`` is rebuilt from
-it on the worker, so what a trial computes does not depend on where it runs.
+sweep's process to record a result) and ``close(wait)``. A payload is plain data:
+``{"trial_id", "preset", "overrides", "entropy", "spawn_key"}``; the trial's
+``SeedSequence`` is rebuilt from it on the worker, and the trial runs with one BLAS
+thread (:func:`toolkit._threads.single_blas_thread`), so what a trial computes does
+not depend on where it runs.
 """
 
 from __future__ import annotations
@@ -182,7 +184,7 @@ def watch_parent(parent_pid: int, period: float = 0.5) -> None:
     threading.Thread(target=watch, name="desn-sweep-parent-watch", daemon=True).start()
 
 
-#: thread-pool sizes of the numerical libraries, set for local workers unless the user has
+#: thread-pool sizes of the numerical libraries, set for local workers unless the user set them
 _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "BLIS_NUM_THREADS",
                 "VECLIB_MAXIMUM_THREADS", "NUMEXPR_NUM_THREADS")
 
@@ -196,19 +198,18 @@ class _worker_threads:
     """
 
     def __init__(self, threads: int):
-        self.threads, self.saved = str(int(threads)), {}
+        self.threads, self.added = str(int(threads)), []
 
     def __enter__(self):
-        for name in _THREAD_VARS:
-            if name not in os.environ:
-                self.saved[name] = None
-                os.environ[name] = self.threads
+        self.added = [name for name in _THREAD_VARS if name not in os.environ]
+        for name in self.added:
+            os.environ[name] = self.threads
         return self
 
     def __exit__(self, *exc):
-        for name in self.saved:
+        for name in self.added:
             os.environ.pop(name, None)
-        self.saved.clear()
+        self.added = []
 
 
 class ProcessBackend:
