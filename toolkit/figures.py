@@ -79,7 +79,7 @@ def preset_figures(config, ctrl, plant, reference, out: Path) -> list[Path]:
         _phase_lines(ax, hist.phases)
     rows = ", ".join(f"L{r['layer']}: {r['control_error']:.2g}" for r in ctrl.report_
                      if r.get("control_error") is not None)
-    axes[0].set_title(f"{config.name}: training and control phases (control error {rows})")
+    axes[0].set_title(f"{config.name}: training and control phases\ncontrol error {rows}")
     fig.tight_layout()
     paths.append(out / "trajectory.png")
     fig.savefig(paths[-1], dpi=130)
