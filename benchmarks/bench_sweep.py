@@ -82,6 +82,11 @@ def hardware_scaling(work: int) -> float:
     return serial / (time.perf_counter() - t0)
 
 
+def _numbers(result) -> list:
+    """The table without timings: what must not depend on how the sweep ran."""
+    return [{k: v for k, v in row.items() if k not in ("seconds", "cpu_seconds")} for row in result.table]
+
+
 def _load() -> str:
     try:
         return " ".join(f"{x:.2f}" for x in os.getloadavg())
@@ -131,7 +136,6 @@ def main(argv=None) -> None:
 
     hw_work = 0 if args.sleep else calibrate(1.0)
     ratios, hw, tables = [], [], []
-    timing = ("seconds", "cpu_seconds")
     with tempfile.TemporaryDirectory() as tmp:
         for rep in range(repeats):
             walls = {}
@@ -140,7 +144,7 @@ def main(argv=None) -> None:
                 result = run_sweep(spec, Path(tmp) / f"r{rep}w{workers}", workers=workers, trial=trial,
                                    progress=False)
                 walls[workers] = time.perf_counter() - t0
-                tables.append([{k: v for k, v in row.items() if k not in timing} for row in result.table])
+                tables.append(_numbers(result))
                 bad = [row for row in result.table if row["status"] != "ok"]
                 if bad:
                     print(f"  {len(bad)} trials not ok, e.g. {bad[0]['status']}: {bad[0]['message']}")
@@ -159,7 +163,7 @@ def main(argv=None) -> None:
                 result = run_sweep(spec, Path(tmp) / "dask", scheduler=cluster.scheduler_address,
                                    trial=trial, progress=False)
                 wall = time.perf_counter() - t0
-            tables.append([{k: v for k, v in row.items() if k not in timing} for row in result.table])
+            tables.append(_numbers(result))
             print(f"dask, 2 processes: {wall:6.2f} s ({spec.n_trials / wall:.2f} trials/s, cluster start-up excluded)")
 
     print(f"load average after: {_load()} (other processes on the cores lower the ratio)")
