@@ -1,6 +1,7 @@
 """The cross-system benchmark: families from the one controller table, NG-RC rows, bad input,
 and the auto rule against the presets (the full check is slow)."""
 
+import functools
 import math
 
 import numpy as np
@@ -100,14 +101,51 @@ def test_the_rule_controls_mackey_glass_like_the_preset():
     assert r.auto["h"] == 0.05 and 0.45 < r.auto["c"] < 0.65
 
 
+def test_the_rule_controls_the_circuit_within_3x_of_table_3():
+    # one seed of circuit-switch's protocol (2 x 30, 9.26 mV per sample) with the rule's
+    # c, delta, lambda, sigma (refined), p at the circuit's own step: measured 0.030 against
+    # the preset's 0.016 (seeds 0-7: ratios 1.5 - 2.9)
+    (r,) = validate_auto(["circuit-switch"], seeds=[0])
+    assert r.auto["h"] == 1e-7 and r.auto["sigma"] < 0.6
+    assert within(r), (r.preset_error, r.auto_error)
+
+
+@functools.lru_cache(maxsize=None)
+def _validation(preset):
+    """Seeds 0-7 of one preset, both ways (shared by the two slow criteria)."""
+    return tuple(validate_auto([preset], seeds=range(8)))
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("preset", VALIDATION_PRESETS)
 def test_auto_within_3x_of_the_presets_per_seed(preset, request):
-    if preset in ("mg-uss", "circuit-switch"):
+    if preset == "mg-uss":
         request.applymarker(pytest.mark.xfail(strict=True, reason=(
-            "measured: mg-uss seeds 0, 2, 4 (the preset's static offset 6e-7 - 2e-6, the rule's "
-            "8e-6 - 4e-5) and every circuit seed (c = T / 80 is 5x below Table 3's) are outside 3x")))
-    rows = validate_auto([preset], seeds=range(8))
+            "measured: mg-uss seeds 0, 2, 4, where the preset's static offset is 6e-7 - 2e-6 "
+            "(100x below its other seeds) and the rule's 8e-6 - 4e-5")))
+    rows = _validation(preset)
     bad = [(r.seed, r.preset_error, r.auto_error) for r in rows if not within(r)]
     assert not bad, f"{preset}: outside {WITHIN}x per seed: {bad}; geometric means preset " \
                     f"{geometric_mean(r.preset_error for r in rows)}, rule {geometric_mean(r.auto_error for r in rows)}"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("preset", VALIDATION_PRESETS)
+def test_auto_within_3x_of_the_presets_over_seeds_0_to_7(preset):
+    # the seeds' geometric means (every seed finite: a diverged one fails)
+    rows = _validation(preset)
+    assert all(r.auto_error is not None for r in rows)
+    ref, auto = geometric_mean(r.preset_error for r in rows), geometric_mean(r.auto_error for r in rows)
+    assert auto <= WITHIN * ref, (preset, ref, auto)
+
+@pytest.mark.slow
+@needs_dysts
+def test_a_blown_up_exploration_is_tried_again_gentler():
+    # SprottL, seed 0: the rule's p drove the free flow out of bounds in layer 1's
+    # exploration (t = 30.8); at p / 2 the deep ESN trains and controls (measured: final /
+    # uncontrolled 1.0e-3). SprottJerk, seed 0, leaves its bounds at p, p/2, p/4 and p/8.
+    ok = run_row("SprottL", "desn", 0)
+    assert ok.controlled, ok.message
+    bad = run_row("SprottJerk", "desn", 0)
+    assert bad.cause == "blew up during exploration"
+    assert bad.message.count("p = ") == 4 and "every amplitude tried" in bad.message

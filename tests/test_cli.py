@@ -161,6 +161,19 @@ def test_auto_derives_the_hyperparameters_from_the_free_run(tmp_path, capsys):
     assert r["config"]["layers"] == 2  # explicit --set wins
 
 
+def test_auto_on_the_circuit_keeps_its_step_and_controls(tmp_path, capsys):
+    # the circuit's own runner: --auto keeps h = 0.1 us (its sensor noise is per step) and
+    # refines sigma; one realisation of 5 periods. Measured (seed 0, 5 realisations x 30
+    # periods): layer 2 32.1 mV, the preset's 16.7 mV, the paper's 26.9 mV; here 3x the paper's
+    assert main(["run", "circuit-switch", "--auto", "--out", str(tmp_path), "--no-figures",
+                 "--set", "realisations=1", "--set", "repetitions=5"]) == 0
+    err = capsys.readouterr().err
+    assert "h = 1e-07" in err and "sigma = " in err
+    r = json.loads((tmp_path / "result.json").read_text())
+    assert r["config"]["sigma"] < 0.6 and r["config"]["c"] < 10e-6  # refined sigma; c = T / 80, not 24 us
+    assert r["layers"][1]["control_rmse_mean"] < 3 * 0.0269
+
+
 def test_auto_deep_controller_from_a_plant():
     from toolkit.plants import Lorenz63
     from toolkit.rc import DeepESNController

@@ -117,11 +117,13 @@ def _auto(exp: Experiment, overrides: dict[str, Any], *, quiet: bool) -> tuple[E
     from .benchmark import auto_overrides
     from ._errors import check
 
-    check(exp.runner is None, f"--auto: experiment {exp.name!r} has its own runner; --auto sets the "
-                              "hyperparameters of the layered dESN experiments")
     auto, h = auto_overrides(exp)
-    factory = exp.plant
-    exp = exp.replace(plant=lambda: factory().replace(h=h))
+    if h != exp.build_plant().h:
+        check(exp.runner is None, f"--auto: experiment {exp.name!r} has its own runner, which keeps its "
+                                  f"plant's step h = {exp.build_plant().h:g}, and the rule chose h = {h:g}; "
+                                  "give --set values by hand")
+        factory = exp.plant
+        exp = exp.replace(plant=lambda: factory().replace(h=h))
     if not quiet:
         print("--auto: " + ", ".join(f"{k} = {v:.3g}" for k, v in auto.items()) + f", h = {h:g}",
               file=sys.stderr)

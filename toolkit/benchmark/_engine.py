@@ -13,6 +13,9 @@ nearest the attractor's mean (distance in units of the attractor's standard devi
   on the loop already controlled by the earlier layers, then ``10 T`` of control
   (the paper's Fig. 6); all layers act from the start of each control phase.
 * ``ngrc``: the auto-configured NG-RC, trained on ``T_init + 30 T`` of exploration.
+* A learned design whose exploration drives the flow out of bounds is trained again at
+  ``p / 2``, ``p / 4``, ``p / 8`` (:data:`toolkit.experiments.EXPLORATION_RETRIES`), from the
+  same start with the same streams.
 * ``lqr``: model-based LQR on the CasADi linearisation at the target, sampled (zero-order
   hold; a delay flow keeps its delay by the method of steps), switched on at the
   attractor start.
@@ -57,7 +60,8 @@ CAUSES = {
     "not traced": "the flow's code could not be traced symbolically",
     "no unstable steady state": "the rootfinder found no steady state with a positive growth rate",
     "stiff": "RK4 needs a step below T / 20000 (or the run would exceed the step budget)",
-    "blew up during exploration": "a layer's exploration drove the plant out of bounds",
+    "blew up during exploration": ("a layer's exploration drove the plant out of bounds at the rule's amplitude p "
+                                   "and at p / 2, p / 4, p / 8"),
     "controller failed": "the controller ran but the final error stayed above 1 % of the uncontrolled error, "
                          "the loop diverged under control, or the design was refused",
 }

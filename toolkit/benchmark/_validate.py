@@ -7,11 +7,13 @@ again with the data-derived ``c, delta, lambda, sigma, p`` and step ``h`` of
 ``T_init``, ``T_train``, control phases, windows) stay the preset's, so the two runs
 differ only in what the rule derives.
 
-The criterion (issue 14: "within 3x of the presets' errors, seeds 0-7") is read **per
-seed**: for every seed, ``auto_error <= WITHIN * preset_error`` (one-sided: the rule may
-do better; a seed where the rule's loop diverges fails, one where only the preset's
-diverges passes). :func:`within` applies it; the geometric means over the seeds are
-reported beside it (:func:`geometric_mean`).
+The criterion (issue 14: "within 3x of the presets' errors, seeds 0-7") is measured two
+ways: **per seed**, ``auto_error <= WITHIN * preset_error`` (one-sided: the rule may do
+better; a seed where the rule's loop diverges fails, one where only the preset's
+diverges passes; :func:`within`), and **over the seeds**, the geometric means of the
+eight errors (:func:`geometric_mean`). The two differ where a preset's error is a draw
+spread over decades from seed to seed (Mackey-Glass's static offset: the table and the
+reasons are in :mod:`toolkit.rc`'s rule, ``toolkit/rc/_auto.py``).
 """
 
 from __future__ import annotations

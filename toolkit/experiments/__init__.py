@@ -17,7 +17,7 @@ from ._circuit_tasks import (CIRCUIT_SWITCH, CIRCUIT_TRACK, CIRCUIT_USS, TASK_CO
                              Oracle, circuit_state_path, on_board, oracle_of, run_circuit_task,
                              state_path_of, task_reference, tracking_reference)
 from ._comparison import CompareSettings, perturbed
-from ._controllers import CONTROLLERS, BuildContext, ControllerSpec, Skip, build_timed, get_controller
+from ._controllers import CONTROLLERS, EXPLORATION_RETRIES, BuildContext, ControllerSpec, Skip, build_timed, get_controller
 from ._experiment import (CONTROLLED_FRACTION, DESN_PARAMETERS, Cost, Experiment, Limits, Protocol,
                           available_memory, memory_limit_from)
 from ._load import load_experiment
@@ -32,7 +32,7 @@ from ._table import EXPERIMENTS, get_experiment
 
 __all__ = [
     "Experiment", "Protocol", "CompareSettings", "Limits", "Cost", "EXPERIMENTS", "get_experiment",
-    "load_experiment", "CONTROLLERS", "ControllerSpec", "BuildContext", "Skip", "build_timed",
+    "load_experiment", "CONTROLLERS", "EXPLORATION_RETRIES", "ControllerSpec", "BuildContext", "Skip", "build_timed",
     "get_controller", "RunResult", "LayerResult", "CompareRow", "SCHEMA_VERSION", "metric_names",
     "run", "prepare", "fit_controller", "uncontrolled_error", "controlled_verdict", "check_out",
     "check_seed", "seed_repr", "perturbed", "DESN_PARAMETERS", "CONTROLLED_FRACTION",

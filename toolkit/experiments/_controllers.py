@@ -200,35 +200,78 @@ def _ngrc(ctx: BuildContext) -> Any:
     return _bounded(ctrl, ctx), secs
 
 
+#: an auto design whose exploration leaves the plant's bounds is trained again with its
+#: exploration amplitude ``p`` halved, at most this many times
+EXPLORATION_RETRIES = 3
+
+
+class _ExplorationDiverged(Exception):
+    """An auto design's exploration left the plant's bounds (``where``: phase and time)."""
+
+
+def _halving_p(fit: Callable[[float], Any], p: float) -> Any:
+    """``fit(p)``, retried at ``p / 2, p / 4, ...`` (:data:`EXPLORATION_RETRIES` times) while
+    its exploration diverges: on a plant no one has tuned, the rule's amplitude may kick it
+    out of its basin (a real rig would be stopped and restarted gentler). :class:`Skip`
+    names the last amplitude when every try diverged."""
+    tried = []
+    for _ in range(EXPLORATION_RETRIES + 1):
+        try:
+            return fit(p)
+        except _ExplorationDiverged as exc:
+            tried.append(f"p = {p:.3g}: {exc}")
+            p /= 2
+    raise Skip("the exploration diverged at every amplitude tried (" + "; ".join(tried) + ")")
+
+
+def _fresh(seed: Any) -> Any:
+    """A copy of a SeedSequence with no children spawned yet: every try draws the same streams."""
+    import numpy as np
+
+    return np.random.SeedSequence(seed.entropy, spawn_key=seed.spawn_key, pool_size=seed.pool_size)
+
+
 def _auto_desn(ctx: BuildContext, x0: Any) -> tuple[Any, Any]:
     """The rule's deep ESN (``ctx.design``), trained by the layered protocol from ``x0``;
-    all layers act from the start (as in its training)."""
+    all layers act from the start (as in its training). Its exploration amplitude is
+    halved while the exploration diverges (:func:`_halving_p`)."""
     from ..rc import layers_from_hyperparameters
 
-    d, seed = ctx.design, ctx.seed
-    desn = DeepESNController(layers_from_hyperparameters(d, seed), control_time=d["control_time"], free_time=0.0,
-                             window=d["window"], engage=None)
-    desn.fit(ctx.plant, ctx.reference, x0=x0, seed=seed.spawn(1)[0], record_every=10)
-    if desn.status_ != "ok":
-        phase = desn.history_.phases[-1][0] if desn.history_.phases else ""
-        where = f"in phase {phase!r} at t = {desn.t_diverged_:.4g}"
-        if phase.startswith("train"):
-            raise Skip(f"the exploration diverged {where}")
-        raise ConfigError(f"the loop diverged {where}")
+    d = ctx.design
+
+    def fit(p: float) -> Any:
+        seed = _fresh(ctx.seed)
+        desn = DeepESNController(layers_from_hyperparameters({**d, "p": p}, seed), control_time=d["control_time"],
+                                 free_time=0.0, window=d["window"], engage=None)
+        desn.fit(ctx.plant, ctx.reference, x0=x0, seed=seed.spawn(1)[0], record_every=10)
+        if desn.status_ != "ok":
+            phase = desn.history_.phases[-1][0] if desn.history_.phases else ""
+            where = f"in phase {phase!r} at t = {desn.t_diverged_:.4g}"
+            if phase.startswith("train"):
+                raise _ExplorationDiverged(where)
+            raise ConfigError(f"the loop diverged {where}")
+        return desn
+
+    desn = _halving_p(fit, d["p"])
     return desn, desn.history_.final_state
 
 
 def _auto_ngrc(ctx: BuildContext, x0: Any) -> tuple[Any, Any]:
-    """The rule's NG-RC (``ctx.design["ngrc"]``), trained on its exploration run from ``x0``."""
+    """The rule's NG-RC (``ctx.design["ngrc"]``), trained on its exploration run from ``x0``;
+    its exploration amplitude is halved while the exploration diverges (:func:`_halving_p`)."""
     from ..rc import NGRCController
 
-    ctrl = NGRCController(**ctx.design["ngrc"], seed=ctx.seed)
-    try:
-        ctrl.fit(ctx.plant, ctx.reference, x0=x0, record_every=10)
-    except ConfigError as exc:
-        if "exploration run diverged" in str(exc):
-            raise Skip(str(exc)) from None
-        raise
+    def fit(p: float) -> Any:
+        ctrl = NGRCController(**{**ctx.design["ngrc"], "p": p}, seed=_fresh(ctx.seed))
+        try:
+            ctrl.fit(ctx.plant, ctx.reference, x0=x0, record_every=10)
+        except ConfigError as exc:
+            if "exploration run diverged" in str(exc):
+                raise _ExplorationDiverged(str(exc)) from None
+            raise
+        return ctrl
+
+    ctrl = _halving_p(fit, ctx.design["ngrc"]["p"])
     return ctrl, ctrl.training_.final_state
 
 

@@ -1,8 +1,8 @@
 """Reservoirs, exploration input, ridge regression, single-layer and deep ESN controllers."""
 
-from ._auto import (FreeRunStats, auto_designs, auto_hyperparameters, free_run_stats, hyperparameters_from_stats,
+from ._auto import (SIGMA_FACTOR, SIGMA_STEPS, FreeRunStats, auto_designs, auto_hyperparameters, free_run_stats, hyperparameters_from_stats,
                     layers_from_hyperparameters, lqr_from_stats, lqr_period, ngrc_from_hyperparameters,
-                    plant_free_run)
+                    own_step, plant_free_run, refine_sigma)
 from ._base import BaseEstimator, clone
 from ._esn import AUTO_RADIUS_FACTOR, DeepESNController, ESNController, ExplorationTap, FittedLayer
 from ._exploration import ExplorationInput, exploration_signal
@@ -25,5 +25,5 @@ __all__ = ["ReservoirSpec", "Reservoir", "exploration_signal", "ExplorationInput
            "CompiledReservoirStep", "RecursiveRidge", "OnlineESN", "OnlineState",
            "auto_hyperparameters", "auto_designs", "ngrc_from_hyperparameters", "lqr_from_stats",
            "lqr_period", "FreeRunStats", "free_run_stats", "plant_free_run",
-           "hyperparameters_from_stats", "layers_from_hyperparameters", "DESN_PARAMETERS",
+           "hyperparameters_from_stats", "layers_from_hyperparameters", "refine_sigma", "own_step", "SIGMA_FACTOR", "SIGMA_STEPS", "DESN_PARAMETERS",
            "MAX_LAYERS"]

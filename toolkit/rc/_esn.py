@@ -400,7 +400,8 @@ class DeepESNController(BaseEstimator):
     def auto(cls, plant_or_trajectory: Plant | Trajectory | tuple[ArrayLike, ArrayLike], *, layers: int = 4,
              seed: int | np.random.SeedSequence | None = None, **protocol: Any) -> "DeepESNController":
         """An unfitted deep controller whose hyperparameters come from a free run
-        (:func:`toolkit.rc.auto_hyperparameters`: ONE rule, the same for every plant).
+        (:func:`toolkit.rc.auto_hyperparameters`: ONE rule, the same for every plant;
+        from a plant, ``sigma`` is refined by :func:`toolkit.rc.refine_sigma`).
 
         Parameters
         ----------
@@ -418,10 +419,10 @@ class DeepESNController(BaseEstimator):
         The rule also gives an integration step ``h`` (``hp["h"]`` of
         :func:`~toolkit.rc.auto_hyperparameters`); fit on ``plant.replace(h=...)`` with it.
         """
-        from ._auto import auto_hyperparameters, layers_from_hyperparameters
+        from ._auto import C_PER_PERIOD, auto_hyperparameters, layers_from_hyperparameters
 
         hp = auto_hyperparameters(plant_or_trajectory, layers=layers)
-        T = hp["c"] * 80.0  # the rule's dominant time scale (c = T / 80)
+        T = hp["c"] * C_PER_PERIOD  # the rule's dominant time scale
         kw = dict(control_time=10 * T, free_time=20 * T, window=5 * T)
         kw.update(protocol)
         return cls(layers_from_hyperparameters(hp, seed), **kw)
