@@ -1,4 +1,5 @@
-"""The compiled emulation of the whole hardware loop of a :class:`FixedPointController`.
+"""The compiled emulation of the whole hardware loop of a :class:`FixedPointController`
+or a :class:`FixedPointNGRC`.
 
 The kernel template (``_kernel_template.py``: ADC, the integer ESN tick, DAC, latency
 ring, V-to-I and the RK4 sub-steps of the plant) is concatenated with the plant's
@@ -8,12 +9,16 @@ numba's on-disk cache serves every later process.
 
 The integer tick is bit-for-bit that of :class:`FixedPointESN` (tested); the exact
 sums use the split-at-the-shift accumulation, so a design whose partial sums could
-exceed 63 bits (``FixedPointESN._fast``) is refused with a :class:`ConfigError`.
+exceed 63 bits (``FixedPointESN._fast``) is refused with a :class:`ConfigError`. An
+NG-RC evaluation is bit-for-bit :meth:`FixedPointNGRC.step_words` (its two-limb law
+accumulator included), stepped as :meth:`HardwareModel.step` steps a sampled
+controller with a fixed ``solve_time`` (tested against that Python path).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,6 +30,7 @@ from numpy.typing import ArrayLike
 
 from toolkit._errors import check
 from toolkit.hardware._fixed import OverflowCounter
+from toolkit.hardware._fixed_ngrc import FixedPointNGRC
 from toolkit.hardware._model import FixedPointController, HardwareModel, ticks_of
 
 if TYPE_CHECKING:
@@ -105,6 +111,12 @@ class EmulatorState:
         The ADC noise stream.
     overflows, clips : int
         Fixed-point overflow events and converter clips so far.
+    taps : ndarray of int64, shape (history + 1, m)
+        An NG-RC's ring of scaled measurement words (empty for a reservoir).
+    regs : ndarray of int64
+        An NG-RC's registers: newest tap row, taps filled (0/1), busy-until tick, due
+        tick of the pending command, pending (0/1), the held command words (l) and the
+        pending command words (l); empty for a reservoir.
     """
 
     t: float
@@ -119,27 +131,40 @@ class EmulatorState:
     rng: np.random.Generator
     overflows: int = 0
     clips: int = 0
+    taps: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 0), np.int64))
+    regs: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, np.int64))
 
     def copy(self) -> "EmulatorState":
         return EmulatorState(self.t, self.tick, self.x.copy(), tuple(u.copy() for u in self.u),
                              self.y_code.copy(), self.yd.copy(), self.yd_pos, self.ring.copy(),
-                             self.ring_pos, self.rng, self.overflows, self.clips)
+                             self.ring_pos, self.rng, self.overflows, self.clips,
+                             self.taps.copy(), self.regs.copy())
 
 
 @dataclass(frozen=True)
 class _Packed:
-    """A FixedPointESN flattened into the kernel's sparse arrays."""
+    """A FixedPointESN as the kernel's dense, padded arrays.
 
-    rowptr: np.ndarray
-    cols: np.ndarray
-    vals: np.ndarray
+    ``A`` holds row ``r`` of its layer's ``[W | W_in | b]`` over the layer's extended
+    vector ``[u_i, z, 1 << fs]``, zero-padded to a multiple of 8 columns (one width for
+    all layers); ``Wo`` the readout over all states; ``offsets`` the layers' first rows.
+    """
+
+    A: np.ndarray
+    lay_off: np.ndarray
     a_vec: np.ndarray
     row_layer: np.ndarray
-    wo_ptr: np.ndarray
-    wo_cols: np.ndarray
-    wo_vals: np.ndarray
+    Wo: np.ndarray
     wo_float: np.ndarray
     offsets: tuple
+
+    @classmethod
+    def empty(cls, l: int) -> "_Packed":
+        """No reservoir (the ESN arguments of an NG-RC run)."""
+        z = np.zeros(0, np.int64)
+        return cls(A=np.zeros((0, 8), np.int64), lay_off=np.zeros(1, np.int64), a_vec=z,
+                   row_layer=z, Wo=np.zeros((l, 0), np.int64), wo_float=np.zeros((l, 0)),
+                   offsets=(0,))
 
     @classmethod
     def build(cls, esn: FixedPointESN) -> "_Packed":
@@ -148,43 +173,60 @@ class _Packed:
               f"{esn.weight_fmt} / state_fmt {esn.state_fmt} / out_fmt {esn.out_fmt} exceed "
               f"them (use fewer word bits or more fraction bits)")
         sizes = esn.sizes
-        nu = sum(sizes)
         m2 = 2 * esn.n_outputs
         offs = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
-        rowptr, cols, vals, row_layer = [0], [], [], []
+        width = -(-(max(sizes) + m2 + 1) // 8) * 8
+        A = np.zeros((int(offs[-1]), width), dtype=np.int64)
         for i, (W, Win, b) in enumerate(zip(esn.W, esn.W_in, esn.b)):
-            o = int(offs[i])
-            for r in range(W.shape[0]):
-                for c in np.flatnonzero(W[r]):
-                    cols.append(o + c)
-                    vals.append(int(W[r, c]))
-                for c in np.flatnonzero(Win[r]):
-                    cols.append(nu + c)
-                    vals.append(int(Win[r, c]))
-                if b[r] != 0:
-                    cols.append(nu + m2)
-                    vals.append(int(b[r]))
-                rowptr.append(len(cols))
-                row_layer.append(i)
+            o, n = int(offs[i]), W.shape[0]
+            A[o:o + n, :n] = W
+            A[o:o + n, n:n + m2] = Win
+            A[o:o + n, n + m2] = b
         Wout = np.concatenate(esn.W_out, axis=1)
-        wo_ptr, wo_cols, wo_vals = [0], [], []
-        for j in range(Wout.shape[0]):
-            for c in np.flatnonzero(Wout[j]):
-                wo_cols.append(c)
-                wo_vals.append(int(Wout[j, c]))
-            wo_ptr.append(len(wo_cols))
         scale = esn.out_fmt.resolution * esn.state_fmt.resolution
         i64 = lambda a: np.ascontiguousarray(np.asarray(a, dtype=np.int64))  # noqa: E731
-        return cls(rowptr=i64(rowptr), cols=i64(cols), vals=i64(vals),
+        return cls(A=i64(A), lay_off=i64(offs),
                    a_vec=i64(np.repeat(np.array(esn.a, dtype=np.int64), sizes)),
-                   row_layer=i64(row_layer), wo_ptr=i64(wo_ptr), wo_cols=i64(wo_cols),
-                   wo_vals=i64(wo_vals), wo_float=np.ascontiguousarray(Wout * scale, dtype=np.float64),
+                   row_layer=i64(np.repeat(np.arange(len(sizes)), sizes)), Wo=i64(Wout),
+                   wo_float=np.ascontiguousarray(Wout * scale, dtype=np.float64),
                    offsets=tuple(int(o) for o in offs))
 
 
 def _fmt_args(fmt: Any) -> tuple[int, int, int, int, int]:
     mode = {"nearest": 0, "floor": 1, "zero": 2}[fmt.rounding]
     return mode, fmt.min_word, fmt.max_word, int(fmt.overflow == "wrap"), fmt.word_bits
+
+
+def compiled_ngrc(hw: HardwareModel) -> bool:
+    """Whether ``hw`` runs its controller in the compiled loop as an NG-RC.
+
+    A :class:`FixedPointNGRC` of state words up to 32 bits (its monomial products then
+    fit 64 bits) with a fixed ``solve_time`` (``None`` or seconds; a measured one is a
+    wall-clock property of the Python call, so it keeps the Python path).
+
+    Parameters
+    ----------
+    hw : HardwareModel
+
+    Returns
+    -------
+    bool
+    """
+    ctrl = hw.controller
+    return (isinstance(ctrl, FixedPointNGRC) and hw.solve_time != "measured"
+            and ctrl.state_fmt.word_bits <= 32)
+
+
+def _solve_ticks(hw: HardwareModel) -> int:
+    """The ticks a command waits for its solve (``HardwareModel.step``'s ``extra``)."""
+    secs = 0.0 if hw.solve_time is None else float(hw.solve_time)
+    return int(math.ceil(secs * hw.clock - 1e-9)) if secs > 0 else 0
+
+
+def _ngrc_regs(ng: FixedPointNGRC, l: int) -> tuple[np.ndarray, np.ndarray]:
+    """Empty tap ring and registers of an NG-RC (command zero, nothing pending)."""
+    return (np.zeros((ng.history + 1, ng.n_outputs), dtype=np.int64),
+            np.zeros(5 + 2 * l, dtype=np.int64))
 
 
 def initial_emulator_state(hw: HardwareModel, plant: Plant, *, x0: ArrayLike | None = None,
@@ -194,7 +236,7 @@ def initial_emulator_state(hw: HardwareModel, plant: Plant, *, x0: ArrayLike | N
     Parameters
     ----------
     hw : HardwareModel
-        With a :class:`FixedPointController`.
+        With a :class:`FixedPointController` or a :class:`FixedPointNGRC`.
     plant : Plant
     x0 : array_like, shape (n_states,), optional
     seed : int or numpy.random.SeedSequence, optional
@@ -204,19 +246,50 @@ def initial_emulator_state(hw: HardwareModel, plant: Plant, *, x0: ArrayLike | N
     EmulatorState
     """
     ctrl = hw.controller
-    esn = ctrl.esn
     x0 = plant.x0 if x0 is None else np.asarray(x0, float).ravel()
     check(x0.shape == (plant.n_states,) and np.all(np.isfinite(x0)),
           f"x0 = {x0!r}: must be a finite vector of length {plant.n_states}")
     ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
     code = dataclasses.replace(hw.adc, noise_rms=0.0).sample(plant.output(x0))
-    yw = esn.state_fmt.to_words(hw.adc.to_volts(code), OverflowCounter())
-    d = ticks_of(ctrl.delta, hw.period, "delta")
+    if isinstance(ctrl, FixedPointNGRC):
+        sizes: tuple = ()
+        d, sf = 0, ctrl.state_fmt
+        taps, regs = _ngrc_regs(ctrl, hw.n_inputs)
+    else:
+        sizes, d, sf = ctrl.esn.sizes, ticks_of(ctrl.delta, hw.period, "delta"), ctrl.esn.state_fmt
+        taps, regs = np.zeros((0, 0), np.int64), np.zeros(0, np.int64)
+    yw = sf.to_words(hw.adc.to_volts(code), OverflowCounter())
     return EmulatorState(
-        t=0.0, tick=0, x=x0.copy(), u=tuple(np.zeros(n, dtype=np.int64) for n in esn.sizes),
+        t=0.0, tick=0, x=x0.copy(), u=tuple(np.zeros(n, dtype=np.int64) for n in sizes),
         y_code=code.astype(np.int64), yd=np.tile(yw, (d + 1, 1)).astype(np.int64), yd_pos=0,
         ring=np.tile(hw.zero_code(), (hw.latency.ticks + 1, 1)).astype(np.int64), ring_pos=0,
-        rng=np.random.default_rng(ss))
+        rng=np.random.default_rng(ss), taps=taps, regs=regs)
+
+
+@dataclass(frozen=True)
+class _NGRCPacked:
+    """A FixedPointNGRC as the kernel's arrays (``ngrc_eval``)."""
+
+    G: np.ndarray
+    pre: np.ndarray
+    last: np.ndarray
+    ints: np.ndarray
+
+    @classmethod
+    def build(cls, ng: FixedPointNGRC, ct: int, extra: int) -> "_NGRCPacked":
+        fs, fw = ng.state_fmt.frac_bits, ng.weight_fmt.frac_bits
+        i64 = lambda a: np.ascontiguousarray(np.asarray(a, dtype=np.int64))  # noqa: E731
+        pre = i64([p for p, _ in ng._prefix]) if ng._prefix else np.zeros(0, np.int64)
+        last = i64([i for _, i in ng._prefix]) if ng._prefix else np.zeros(0, np.int64)
+        ints = i64([ng.k, ng.s, int(ng.constant), ct, extra, fw, fw + fs - ng.out_fmt.frac_bits,
+                    int(ng.u_max is not None), 0 if ng.u_max is None else ng.u_max, ng.scale, fs])
+        return cls(G=i64(ng.G), pre=pre, last=last, ints=ints)
+
+
+def _no_ngrc(l: int) -> _NGRCPacked:
+    """The NG-RC arguments of a reservoir run (unused by the kernel)."""
+    return _NGRCPacked(G=np.zeros((l, 1), np.int64), pre=np.zeros(0, np.int64),
+                       last=np.zeros(0, np.int64), ints=np.array([1, 1, 0, 1, 0, 0, 0, 0, 0, 0, 0], np.int64))
 
 
 def emulate(hw: HardwareModel, plant: Plant, reference: Reference | ArrayLike | Callable[..., Any], *,
@@ -230,22 +303,35 @@ def emulate(hw: HardwareModel, plant: Plant, reference: Reference | ArrayLike | 
     from toolkit.sim import Trajectory, steps_of
 
     ctrl = hw.controller
-    check(isinstance(ctrl, FixedPointController), "emulate needs a FixedPointController")
+    is_ngrc = isinstance(ctrl, FixedPointNGRC)
+    check(isinstance(ctrl, FixedPointController) or (is_ngrc and compiled_ngrc(hw)),
+          "emulate needs a FixedPointController or a FixedPointNGRC (state words <= 32 bits, "
+          "a fixed solve_time)")
     check(not plant.has_delay, f"plant {plant.name!r} has a delay; the hardware loop holds ODE plants")
-    esn = ctrl.esn
-    check(abs(esn.dt_clk - hw.period) <= 1e-12 * hw.period,
-          f"the design's dt_clk = {esn.dt_clk:g} s differs from the clock period {hw.period:g} s")
-    check(plant.n_outputs == esn.n_outputs and plant.n_inputs == esn.n_inputs,
-          f"the design has {esn.n_outputs} inputs y and {esn.n_inputs} outputs v; plant "
+    n_out, n_in = (ctrl.n_outputs, ctrl.n_inputs)
+    check(plant.n_outputs == n_out and plant.n_inputs == n_in,
+          f"the design has {n_out} inputs y and {n_in} outputs v; plant "
           f"{plant.name!r} has {plant.n_outputs} outputs and {plant.n_inputs} inputs")
+    if is_ngrc:
+        check(modes is None and tap is None, "modes and tap need a FixedPointController")
+        esn, L, sizes, d = None, 0, (), 0
+        sf, of = ctrl.state_fmt, ctrl.out_fmt
+        modes = ()
+    else:
+        esn = ctrl.esn
+        check(abs(esn.dt_clk - hw.period) <= 1e-12 * hw.period,
+              f"the design's dt_clk = {esn.dt_clk:g} s differs from the clock period {hw.period:g} s")
+        L, sizes = esn.n_layers, esn.sizes
+        d = ticks_of(ctrl.delta, hw.period, "delta")
+        sf, of = esn.state_fmt, esn.out_fmt
+        modes = tuple([0] * L if modes is None else modes)
+        check(len(modes) == L and all(md in (0, 1, 2) for md in modes),
+              f"modes = {modes!r}: give one of 0 (control), 1 (training), 2 (off) per layer ({L})")
+        check(sum(md == 1 for md in modes) <= 1, f"modes = {modes!r}: at most one training layer")
     nsub = steps_of(hw.period, plant.h, "clock period")
     n_total = ticks_of(duration, hw.period, "duration")
     ref = as_reference(reference, plant.n_outputs)
-    L = esn.n_layers
-    modes = tuple([0] * L if modes is None else modes)
-    check(len(modes) == L and all(md in (0, 1, 2) for md in modes),
-          f"modes = {modes!r}: give one of 0 (control), 1 (training), 2 (off) per layer ({L})")
-    check(sum(md == 1 for md in modes) <= 1, f"modes = {modes!r}: at most one training layer")
+    m, l = plant.n_outputs, plant.n_inputs
     if state is None:
         state = initial_emulator_state(hw, plant, x0=x0, seed=seed)
     else:
@@ -253,10 +339,9 @@ def emulate(hw: HardwareModel, plant: Plant, reference: Reference | ArrayLike | 
               f"state = {type(state).__name__}: continue with an EmulatorState")
         state = state.copy()
         if len(state.u) < L:  # layers added since: they start at rest
-            state.u = state.u + tuple(np.zeros(n, dtype=np.int64) for n in esn.sizes[len(state.u):])
-        check(len(state.u) == L and all(u.shape == (n,) for u, n in zip(state.u, esn.sizes)),
+            state.u = state.u + tuple(np.zeros(n, dtype=np.int64) for n in sizes[len(state.u):])
+        check(len(state.u) == L and all(u.shape == (n,) for u, n in zip(state.u, sizes)),
               "state: its reservoir sizes differ from the design's")
-        d = ticks_of(ctrl.delta, hw.period, "delta")
         if state.yd.shape[0] != d + 1:
             state.yd = np.tile(state.yd[state.yd_pos], (d + 1, 1))
             state.yd_pos = 0
@@ -264,17 +349,27 @@ def emulate(hw: HardwareModel, plant: Plant, reference: Reference | ArrayLike | 
             state.ring = np.tile(state.ring[(state.ring_pos + 1) % state.ring.shape[0]],
                                  (hw.latency.ticks + 1, 1))
             state.ring_pos = 0
+        if is_ngrc and (state.taps.shape != (ctrl.history + 1, m) or state.regs.shape != (5 + 2 * l,)):
+            state.taps, state.regs = _ngrc_regs(ctrl, l)  # another controller ran before: fresh registers
     mod = kernel_for(plant)
-    pk = _Packed.build(esn)
-    sf, of, lut = esn.state_fmt, esn.out_fmt, esn.lut
+    if is_ngrc:
+        ng = _NGRCPacked.build(ctrl, hw.controller_ticks, _solve_ticks(hw))
+        pk = _Packed.empty(l)
+        fw = ctrl.weight_fmt.frac_bits
+        lut_table, lut_s, lut_half = np.zeros(1, np.int64), 0, 0
+        dt_next = float(ctrl.dt)
+    else:
+        ng = _no_ngrc(l)
+        pk = _Packed.build(esn)
+        fw = esn.weight_fmt.frac_bits
+        lut_table, lut_s, lut_half = esn.lut.table, sf.frac_bits + esn.lut.step_exponent, esn.lut.size // 2
     s_args = _fmt_args(sf)
     o_args = _fmt_args(of)
-    fs, fw = sf.frac_bits, esn.weight_fmt.frac_bits
+    fs = sf.frac_bits
     train = [i for i, md in enumerate(modes) if md == 1]
     train_lo = pk.offsets[train[0]] if train else 0
-    train_n = esn.sizes[train[0]] if train else 0
+    train_n = sizes[train[0]] if train else 0
     mode_arr = np.asarray(modes, dtype=np.int64)
-    m, l = plant.n_outputs, plant.n_inputs
     gain = hw.gains()
     sigma = np.sqrt(np.broadcast_to(plant.measurement_noise, (m,)) ** 2 + (hw.adc.noise_rms / gain) ** 2)
     noisy = bool(np.any(sigma > 0))
@@ -284,6 +379,8 @@ def emulate(hw: HardwareModel, plant: Plant, reference: Reference | ArrayLike | 
     x = state.x.copy()
     y_code, yd, ring = state.y_code.copy(), state.yd.copy(), state.ring.copy()
     yd_pos, ring_pos = state.yd_pos, state.ring_pos
+    taps, regs = (state.taps.copy(), state.regs.copy()) if is_ngrc else (np.zeros((1, m), np.int64),
+                                                                        np.zeros(5 + 2 * l, np.int64))
     n_rec = -(-n_total // record_every)
     rec_x = np.empty((n_rec, plant.n_states))
     rec_y = np.empty((n_rec, m))
@@ -296,6 +393,8 @@ def emulate(hw: HardwareModel, plant: Plant, reference: Reference | ArrayLike | 
     chunk = CHUNK
     feats = np.empty((chunk, train_n), dtype=np.int64)
     zeros_explore = np.zeros((chunk, l))
+    no_rw = np.zeros((chunk, m), dtype=np.int64)
+    no_rf = np.zeros((chunk, 2 * m))
     counter = OverflowCounter()
     overflows, clips = state.overflows, state.clips
     status, t_div = "ok", None
@@ -303,7 +402,13 @@ def emulate(hw: HardwareModel, plant: Plant, reference: Reference | ArrayLike | 
     while k < n_total:
         n = min(chunk, n_total - k)
         tk = t0 + (k + np.arange(n)) * T
-        r_w = np.ascontiguousarray(sf.to_words(ref(tk + ctrl.delta), counter), dtype=np.int64)
+        if is_ngrc:  # r(t + dt) and r(t), quantised in the kernel when the NG-RC reads them
+            r_w = no_rw[:n]
+            rf = np.ascontiguousarray(np.concatenate([np.asarray(ref(tk + dt_next), float).reshape(n, m),
+                                                      np.asarray(ref(tk), float).reshape(n, m)], axis=1))
+        else:
+            r_w = np.ascontiguousarray(sf.to_words(ref(tk + ctrl.delta), counter), dtype=np.int64)
+            rf = no_rf[:n]
         if explore is not None:
             ex = np.ascontiguousarray(np.asarray(explore((k + np.arange(n)) * T), float).reshape(n, l))
         else:
@@ -317,12 +422,13 @@ def emulate(hw: HardwareModel, plant: Plant, reference: Reference | ArrayLike | 
             x, p, n, nsub, plant.h, plant.bound, tick0 + k,
             noise, hw.adc_decimation, adc_lo, adc_lsb, float(hw.adc.max_code), y_code,
             float(2.0 ** fs), yd, yd_pos,
-            u, mode_arr, pk.row_layer, pk.rowptr, pk.cols, pk.vals, pk.a_vec, pk.offsets[-1], 2 * m,
-            pk.wo_ptr, pk.wo_cols, pk.wo_vals, fs, fw, *s_args, *o_args, float(of.resolution),
-            lut.table, fs + lut.step_exponent, lut.size // 2,
+            u, mode_arr, pk.row_layer, pk.A, pk.lay_off, pk.a_vec, pk.offsets[-1], 2 * m,
+            pk.Wo, fs, fw, *s_args, *o_args, float(of.resolution),
+            lut_table, lut_s, lut_half,
             r_w, ex, hw.dac.v_range[0], hw.dac.lsb, float(hw.dac.max_code), hw.v2i.gain, ring, ring_pos,
             train_lo, train_n, feats,
-            record_every, rec_x[rec:], rec_y[rec:], rec_v[rec:], rec_vl[rec:], pk.wo_float, L)
+            record_every, rec_x[rec:], rec_y[rec:], rec_v[rec:], rec_vl[rec:], pk.wo_float, L,
+            int(is_ngrc), rf, ng.G, ng.pre, ng.last, ng.ints, taps, regs)
         wall += time.perf_counter() - tic
         overflows += over
         clips += clip
@@ -336,10 +442,12 @@ def emulate(hw: HardwareModel, plant: Plant, reference: Reference | ArrayLike | 
         k += n
     overflows += counter.count
     t_rec = t0 + np.asarray(rec_ticks[:rec], dtype=np.float64) * T
-    parts = np.split(u, np.cumsum(esn.sizes)[:-1]) if L else []
+    parts = np.split(u, np.cumsum(sizes)[:-1]) if L else []
     final = EmulatorState(t=t0 + k * T, tick=tick0 + k, x=x, u=tuple(parts), y_code=y_code, yd=yd,
                           yd_pos=int(yd_pos), ring=ring, ring_pos=int(ring_pos), rng=state.rng,
-                          overflows=int(overflows), clips=int(clips))
+                          overflows=int(overflows), clips=int(clips),
+                          taps=taps if is_ngrc else np.zeros((0, 0), np.int64),
+                          regs=regs if is_ngrc else np.zeros(0, np.int64))
     return Trajectory(t=t_rec, x=rec_x[:rec], y=rec_y[:rec], v=rec_v[:rec], r=ref(t_rec) if rec else
                       np.zeros((0, m)), v_layers=rec_vl[:rec], status=status, t_diverged=t_div,
                       final_state=final,  # type: ignore[arg-type]  # the emulator's own state

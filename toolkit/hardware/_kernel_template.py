@@ -13,9 +13,13 @@
 #      v_w = W_out u (states before the update), then every layer's u is updated;
 #      control layers (mode 0) see [y_w, r_w(k)], a training layer (mode 1) sees
 #      [y_w(k - d), y_w] and its output is not applied, a layer in mode 2 is frozen;
+#      or (ctl = 1) the NG-RC evaluation of toolkit.hardware.FixedPointNGRC (bit for
+#      bit), with HardwareModel's controller period and solve time;
 #   3. v = v_w 2^-fo + explore(k) amperes -> DAC code of v / gain -> latency ring of
 #      ``lat`` ticks -> current = gain * (dac_lo + code * dac_lsb), held over the tick;
-#   4. ``nsub`` RK4 steps of length h (``plant_steps``).
+#   4. ``nsub`` RK4 steps of length h (``plant_steps``); the reservoir's row updates of
+#      step 2 are placed between the RK4 stages (``plant_steps_rows``): they depend only
+#      on the tick's inputs and old states, and fill the circuit chain's idle cycles.
 # Integer conventions are those of toolkit.hardware._fixed: rounding 0 nearest (ties up),
 # 1 floor, 2 toward zero; overflow saturates (wrap = 0) or wraps (wrap = 1), counted.
 import math
@@ -99,38 +103,170 @@ def _code(v, lo, lsb, top):
     return np.int64(c), 0
 
 
-@numba.njit(cache=True, error_model="numpy")
-def esn_tick(u, zc, zt, mode, row_layer, rowptr, cols, vals, a_vec, nu, m2,
-             wo_ptr, wo_cols, wo_vals, l, fs, fw, s_mode, s_lo, s_hi, s_wrap, s_bits,
-             o_mode, o_lo, o_hi, o_wrap, o_bits, lut, lut_s, lut_half, u_new, v_w, xc, xt):
-    """One fixed-point tick of all layers; fills u_new and v_w, returns overflow events.
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _wide_rescale1(hi, lo, shift, mode, w_lo, w_hi, wrap, bits):
+    """(word, overflowed) of ``(hi * 2**32 + lo) / 2**shift`` (``0 <= lo < 2**32``),
+    rounded and fitted as toolkit.hardware._fixed._wide_rescale does."""
+    m32 = (np.int64(1) << 32) - 1
+    if shift >= 32:
+        q = hi >> (shift - 32)
+        q_hi = q >> 32
+        q_lo = q & m32
+        if shift == 32:
+            half = (lo >> 31) & 1
+        else:
+            half = (hi >> (shift - 33)) & 1
+        rem = lo != 0 or (hi & ((np.int64(1) << (shift - 32)) - 1)) != 0
+    elif shift > 0:
+        q_hi = hi >> shift
+        q_lo = ((hi & ((np.int64(1) << shift) - 1)) << (32 - shift)) | (lo >> shift)
+        half = (lo >> (shift - 1)) & 1
+        rem = (lo & ((np.int64(1) << shift) - 1)) != 0
+    else:
+        q_hi = hi
+        q_lo = lo
+        half = np.int64(0)
+        rem = False
+    if mode == 0:
+        q_lo += half
+    elif mode == 2:
+        if hi < 0 and rem:
+            q_lo += 1
+    q_hi += q_lo >> 32
+    q_lo = q_lo & m32
+    if q_hi >= -(np.int64(1) << 31) and q_hi < (np.int64(1) << 31):
+        value = q_hi * (np.int64(1) << 32) + q_lo  # exact: q_hi is a 32-bit limb
+        if value >= w_lo and value <= w_hi:
+            return value, 0
+    if wrap == 0:
+        return (w_lo if q_hi < 0 else w_hi), 1
+    # the low ``bits`` bits of the value modulo 2**64, read as a two's-complement word
+    if bits > 32:
+        low = ((q_hi & ((np.int64(1) << (bits - 32)) - 1)) << 32) | q_lo
+    else:
+        low = q_lo & ((np.int64(1) << bits) - 1)
+    if (low >> (bits - 1)) & 1:
+        low = low | ~((np.int64(1) << bits) - 1)
+    return low, 1
 
-    ``vals``/``cols``/``rowptr``: the nonzero entries of each row of
-    ``[W | W_in | b]`` over the extended vector ``[u (nu), z (m2), 1 << fs]``, which is
-    built here as ``xc`` (control: ``z = [y, r]``) and ``xt`` (training: ``z = [y(t -
-    delta), y]``); ``wo_*``: the nonzero readout entries per output over ``u``.
+
+@numba.njit(cache=True, error_model="numpy")
+def ngrc_eval(yf, rnf, r0f, G, scale, pre, last, k, s, const, fs, fw, shift_o, has_umax, u_max,
+              s_scale, s_mode, s_lo, s_hi, s_wrap, s_bits, o_mode, o_lo, o_hi, o_wrap, o_bits,
+              taps, regs, z, feat, u_out):
+    """One evaluation of toolkit.hardware.FixedPointNGRC.step_words, bit for bit.
+
+    ``yf``, ``rnf``, ``r0f``: the measurement, r(t + dt) and r(t) as floats (quantised
+    here); ``taps``: the ring of scaled measurement words, ``regs[0]`` its newest row,
+    ``regs[1]`` 1 once the first sample filled it; ``z`` (3m) and ``feat`` (one entry
+    per column of G) are work arrays; the output words go to ``u_out``. Returns the
+    overflow events.
+    """
+    m = yf.shape[0]
+    over = 0
+    for j in range(3 * m):
+        if j < m:
+            xf = yf[j]
+        elif j < 2 * m:
+            xf = rnf[j - m]
+        else:
+            xf = r0f[j - 2 * m]
+        w, o = _to_word(xf, s_scale, s_mode, s_lo, s_hi, s_wrap, s_bits)
+        over += o
+        zz, o = _fit(_rshift(w * scale, fw, s_mode), s_lo, s_hi, s_wrap, s_bits)
+        over += o
+        z[j] = zz
+    nt = taps.shape[0]
+    if regs[1] == 0:
+        for i in range(nt):
+            for j in range(m):
+                taps[i, j] = z[j]
+        regs[0] = nt - 1
+        regs[1] = 1
+    else:
+        regs[0] = (regs[0] + 1) % nt
+        for j in range(m):
+            taps[regs[0], j] = z[j]
+    lin0 = 0
+    if const:
+        feat[0] = np.int64(1) << fs
+        lin0 = 1
+    for jk in range(k):
+        row = (regs[0] - jk * s) % nt
+        for j in range(m):
+            feat[lin0 + jk * m + j] = taps[row, j]
+    mono0 = lin0 + k * m
+    for j in range(pre.shape[0]):  # degree order: a prefix is done before its monomial
+        p = pre[j]
+        a = feat[lin0 - 1 - p] if p < 0 else feat[mono0 + p]
+        w, o = _fit(_rshift(a * feat[lin0 + last[j]], fs, s_mode), s_lo, s_hi, s_wrap, s_bits)
+        over += o
+        feat[mono0 + j] = w
+    nf = mono0 + pre.shape[0]
+    for j in range(2 * m):
+        feat[nf + j] = z[m + j]
+    m32 = (np.int64(1) << 32) - 1
+    for i in range(G.shape[0]):
+        hi = np.int64(0)
+        lo = np.int64(0)
+        for j in range(G.shape[1]):
+            prod = G[i, j] * feat[j]
+            hi += prod >> 32
+            lo += prod & m32
+        hi += lo >> 32
+        lo = lo & m32
+        w, o = _wide_rescale1(hi, lo, shift_o, o_mode, o_lo, o_hi, o_wrap, o_bits)
+        over += o
+        if has_umax:
+            if w > u_max:
+                w = u_max
+            if w < -u_max:
+                w = -u_max
+        u_out[i] = w
+    return over
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _esn_inputs(u, zc, zt, lay_off, m2, fs, xc, xt):
+    """Each layer's extended vector: ``xc[i] = [u_i, y, r, 1 << fs, 0...]`` and ``xt[i] =
+    [u_i, y(t - delta), y, 1 << fs, 0...]`` (the zero padding is never written)."""
+    for i in range(lay_off.shape[0] - 1):
+        o = lay_off[i]
+        ni = lay_off[i + 1] - o
+        for c in range(ni):
+            xc[i, c] = u[o + c]
+            xt[i, c] = u[o + c]
+        for c in range(m2):
+            xc[i, ni + c] = zc[c]
+            xt[i, ni + c] = zt[c]
+        xc[i, ni + m2] = np.int64(1) << fs
+        xt[i, ni + m2] = np.int64(1) << fs
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _esn_rows(r0, r1, u, mode, row_layer, A, a_vec, fw, s_mode, s_lo, s_hi, s_wrap, s_bits,
+              lut, lut_s, lut_half, u_new, xc, xt):
+    """The Euler update of the state rows ``r0 .. r1 - 1`` into ``u_new``; overflow events.
+
+    ``A[r]`` is row ``r`` of its layer's ``[W | W_in | b]`` over that layer's extended
+    vector, zero-padded to a common width: every row is one fixed-length dot product (the
+    compiler vectorises it; the zeros add nothing to the exact sums).
     """
     over = 0
-    n_rows = u.shape[0]
     mask_w = (np.int64(1) << fw) - 1
-    for c in range(nu):
-        xc[c] = u[c]
-        xt[c] = u[c]
-    for c in range(m2):
-        xc[nu + c] = zc[c]
-        xt[nu + c] = zt[c]
-    xc[nu + m2] = np.int64(1) << fs
-    xt[nu + m2] = np.int64(1) << fs
-    for r in range(n_rows):
-        md = mode[row_layer[r]]
+    nc = A.shape[1]
+    for r in range(r0, r1):
+        li = row_layer[r]
+        md = mode[li]
         if md == 2:
             u_new[r] = u[r]
             continue
-        xv = xc if md == 0 else xt
+        ar = A[r]
+        xv = xc[li] if md == 0 else xt[li]
         hi_sum = np.int64(0)
         lo_sum = np.int64(0)
-        for k in range(rowptr[r], rowptr[r + 1]):
-            prod = vals[k] * xv[cols[k]]
+        for c in range(nc):
+            prod = ar[c] * xv[c]
             hi_sum += prod >> fw
             lo_sum += prod & mask_w
         q = hi_sum + (lo_sum >> fw)
@@ -164,17 +300,25 @@ def esn_tick(u, zc, zt, mode, row_layer, rowptr, cols, vals, a_vec, nu, m2,
         un, o = _fit(u[r] + inc, s_lo, s_hi, s_wrap, s_bits)
         over += o
         u_new[r] = un
+    return over
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _esn_readout(u, mode, lay_off, Wo, fs, o_mode, o_lo, o_hi, o_wrap, o_bits, v_w):
+    """``v_w = W_out u`` over the layers in control (states before the update); overflows."""
+    over = 0
     mask_s = (np.int64(1) << fs) - 1
-    for j in range(l):
+    for j in range(Wo.shape[0]):
+        wj = Wo[j]
         hi_sum = np.int64(0)
         lo_sum = np.int64(0)
-        for k in range(wo_ptr[j], wo_ptr[j + 1]):
-            c = wo_cols[k]
-            if mode[row_layer[c]] != 0:
+        for i in range(lay_off.shape[0] - 1):
+            if mode[i] != 0:
                 continue
-            prod = wo_vals[k] * u[c]
-            hi_sum += prod >> fs
-            lo_sum += prod & mask_s
+            for c in range(lay_off[i], lay_off[i + 1]):
+                prod = wj[c] * u[c]
+                hi_sum += prod >> fs
+                lo_sum += prod & mask_s
         q = hi_sum + (lo_sum >> fs)
         if fs > 0:
             if o_mode == 0:
@@ -185,6 +329,26 @@ def esn_tick(u, zc, zt, mode, row_layer, rowptr, cols, vals, a_vec, nu, m2,
         vw, o = _fit(q, o_lo, o_hi, o_wrap, o_bits)
         over += o
         v_w[j] = vw
+    return over
+
+
+@numba.njit(cache=True, error_model="numpy")
+def esn_tick(u, zc, zt, mode, row_layer, A, lay_off, a_vec, m2, Wo, fs, fw,
+             s_mode, s_lo, s_hi, s_wrap, s_bits, o_mode, o_lo, o_hi, o_wrap, o_bits,
+             lut, lut_s, lut_half, u_new, v_w, xc, xt):
+    """One fixed-point tick of all layers; fills u_new and v_w, returns overflow events.
+
+    ``A``: row ``r`` of its layer's ``[W | W_in | b]`` over the layer's extended vector
+    ``[u_i, z (m2), 1 << fs]``, zero-padded to ``A.shape[1]`` columns; the vectors are
+    built here as ``xc[i]`` (control: ``z = [y, r]``) and ``xt[i]`` (training: ``z =
+    [y(t - delta), y]``), shape ``(n_layers, A.shape[1])``, zero beyond; ``lay_off``: the
+    layers' first rows (and the total); ``Wo``: the readout ``(l, nu)``.
+    (``run_ticks`` runs the same three parts, the rows interleaved with the circuit.)
+    """
+    _esn_inputs(u, zc, zt, lay_off, m2, fs, xc, xt)
+    over = _esn_rows(0, u.shape[0], u, mode, row_layer, A, a_vec, fw, s_mode, s_lo, s_hi,
+                     s_wrap, s_bits, lut, lut_s, lut_half, u_new, xc, xt)
+    over += _esn_readout(u, mode, lay_off, Wo, fs, o_mode, o_lo, o_hi, o_wrap, o_bits, v_w)
     return over
 
 
@@ -214,18 +378,76 @@ def plant_steps(x, cur, p, nsub, h, k1, k2, k3, k4, xs):
 
 
 @numba.njit(cache=True, fastmath=False, error_model="numpy")
+def plant_steps_rows(x, cur, p, nsub, h, k1, k2, k3, k4, xs, per, u, mode, row_layer, A,
+                     a_vec, fw, s_mode, s_lo, s_hi, s_wrap, s_bits, lut, lut_s, lut_half, u_new,
+                     xc, xt):
+    """``plant_steps`` with the reservoir's row updates (``per`` rows after each RK4
+    stage) written between the stages; returns the rows' overflow events.
+
+    The circuit's stages are one long chain of dependent floating-point operations (an
+    exponential and divisions in each); the integer rows do not depend on them, so the
+    processor executes them in the chain's idle cycles. Every operation of both is the
+    one ``plant_steps`` and ``esn_tick`` perform, in the same order within each.
+    """
+    nx = x.shape[0]
+    n_rows = u.shape[0]
+    over = 0
+    r = 0
+    for s in range(nsub):
+        plant_f(x, cur, x, p, k1)
+        r1 = min(r + per, n_rows)
+        over += _esn_rows(r, r1, u, mode, row_layer, A, a_vec, fw, s_mode, s_lo, s_hi,
+                          s_wrap, s_bits, lut, lut_s, lut_half, u_new, xc, xt)
+        r = r1
+        for j in range(nx):
+            xs[j] = x[j] + 0.5 * h * k1[j]
+        plant_f(xs, cur, xs, p, k2)
+        r1 = min(r + per, n_rows)
+        over += _esn_rows(r, r1, u, mode, row_layer, A, a_vec, fw, s_mode, s_lo, s_hi,
+                          s_wrap, s_bits, lut, lut_s, lut_half, u_new, xc, xt)
+        r = r1
+        for j in range(nx):
+            xs[j] = x[j] + 0.5 * h * k2[j]
+        plant_f(xs, cur, xs, p, k3)
+        r1 = min(r + per, n_rows)
+        over += _esn_rows(r, r1, u, mode, row_layer, A, a_vec, fw, s_mode, s_lo, s_hi,
+                          s_wrap, s_bits, lut, lut_s, lut_half, u_new, xc, xt)
+        r = r1
+        for j in range(nx):
+            xs[j] = x[j] + h * k3[j]
+        plant_f(xs, cur, xs, p, k4)
+        r1 = min(r + per, n_rows)
+        over += _esn_rows(r, r1, u, mode, row_layer, A, a_vec, fw, s_mode, s_lo, s_hi,
+                          s_wrap, s_bits, lut, lut_s, lut_half, u_new, xc, xt)
+        r = r1
+        for j in range(nx):
+            x[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+    over += _esn_rows(r, n_rows, u, mode, row_layer, A, a_vec, fw, s_mode, s_lo, s_hi,
+                      s_wrap, s_bits, lut, lut_s, lut_half, u_new, xc, xt)
+    return over
+
+
+@numba.njit(cache=True, fastmath=False, error_model="numpy")
 def run_ticks(x, p, n, nsub, h, bound, k0,
               noise, decim, adc_lo, adc_lsb, adc_top, y_code,
               s_scale, yd, yd_pos,
-              u, mode, row_layer, rowptr, cols, vals, a_vec, nu, m2,
-              wo_ptr, wo_cols, wo_vals, fs, fw, s_mode, s_lo, s_hi, s_wrap, s_bits,
+              u, mode, row_layer, A, lay_off, a_vec, nu, m2,
+              Wo, fs, fw, s_mode, s_lo, s_hi, s_wrap, s_bits,
               o_mode, o_lo, o_hi, o_wrap, o_bits, o_scale, lut, lut_s, lut_half,
               r_w, explore, dac_lo, dac_lsb, dac_top, gain, ring, ring_pos,
               train_lo, train_n, features,
-              rec_every, rec_x, rec_y, rec_v, rec_vl, layer_of_out, n_layers):
+              rec_every, rec_x, rec_y, rec_v, rec_vl, layer_of_out, n_layers,
+              ctl, rf, ng_G, ng_pre, ng_last, ng_int, ng_taps, ng_regs):
     """Run ``n`` ticks; returns (status, ticks done, yd_pos, ring_pos, records, overflows, clips).
 
     status 0: ok, 1: the plant left ``bound`` (or a value was not finite).
+
+    ``ctl`` 0: the deep ESN above (every tick); 1: the NG-RC of ``ngrc_eval`` as
+    HardwareModel steps it (every ``ct`` ticks from a tick >= ``busy``, its command
+    applied ``extra`` solve ticks later), with ``rf[k] = [r(t + dt), r(t)]``, its
+    formats in the ``s_*``/``o_*`` arguments, ``ng_int = [k, s, constant, ct, extra, fw,
+    shift_o, has_umax, u_max, scale, fs]`` and the registers ``ng_regs = [tap row,
+    filled, busy, due tick, pending, held command words (l), pending words (l)]``.
     """
     nx = x.shape[0]
     m = y_code.shape[0]
@@ -233,18 +455,29 @@ def run_ticks(x, p, n, nsub, h, bound, k0,
     lat1 = ring.shape[0]
     dq = yd.shape[0]
     y = np.empty(m)
+    yv = np.empty(m)
     zc = np.empty(2 * m, dtype=np.int64)
     zt = np.empty(2 * m, dtype=np.int64)
     yw = np.empty(m, dtype=np.int64)
     u_new = np.empty(u.shape[0], dtype=np.int64)
     v_w = np.empty(l, dtype=np.int64)
-    xc = np.empty(nu + m2 + 1, dtype=np.int64)
-    xt = np.empty(nu + m2 + 1, dtype=np.int64)
+    xc = np.zeros((max(n_layers, 1), A.shape[1]), dtype=np.int64)
+    xt = np.zeros((max(n_layers, 1), A.shape[1]), dtype=np.int64)
     cur = np.empty(l)
     k1 = np.empty(nx); k2 = np.empty(nx); k3 = np.empty(nx); k4 = np.empty(nx); xs = np.empty(nx)
+    per = -(-u.shape[0] // (4 * nsub))  # reservoir rows after each RK4 stage
     overflows = 0
     clips = 0
     rec = 0
+    # the NG-RC's registers and work arrays (unused by the ESN)
+    ng_k, ng_s, ng_c, ng_ct, ng_extra = ng_int[0], ng_int[1], ng_int[2], ng_int[3], ng_int[4]
+    ng_fw, ng_sh, ng_hu, ng_um, ng_scale, ng_fs = (ng_int[5], ng_int[6], ng_int[7], ng_int[8],
+                                                    ng_int[9], ng_int[10])
+    ng_z = np.empty(3 * m, dtype=np.int64)
+    ng_feat = np.empty(ng_G.shape[1], dtype=np.int64)
+    ng_u = np.empty(l, dtype=np.int64)
+    cmd = ng_regs[5:5 + l]
+    pend = ng_regs[5 + l:5 + 2 * l]
     for k in range(n):
         kg = k0 + k
         # 1. ADC
@@ -254,29 +487,57 @@ def run_ticks(x, p, n, nsub, h, bound, k0,
                 c, cl = _code(y[j] + noise[k, j], adc_lo[j], adc_lsb[j], adc_top)
                 y_code[j] = c
                 clips += cl
-        for j in range(m):
-            vy = adc_lo[j] + y_code[j] * adc_lsb[j]
-            w, o = _to_word(vy, s_scale, s_mode, s_lo, s_hi, s_wrap, s_bits)
-            yw[j] = w
-            overflows += o
-        # delayed measurement words y(t - delta) for a training layer
-        yd_pos = (yd_pos + 1) % dq
-        for j in range(m):
-            yd[yd_pos, j] = yw[j]
-        old = (yd_pos + 1) % dq
-        for j in range(m):
-            zc[j] = yw[j]
-            zc[m + j] = r_w[k, j]
-            zt[j] = yd[old, j]
-            zt[m + j] = yw[j]
-        # features: the training layer's state words before the update
-        for j in range(train_n):
-            features[k, j] = u[train_lo + j]
-        # 2. the fixed-point ESN
-        overflows += esn_tick(u, zc, zt, mode, row_layer, rowptr, cols, vals, a_vec, nu, m2,
-                              wo_ptr, wo_cols, wo_vals, l, fs, fw, s_mode, s_lo, s_hi, s_wrap,
-                              s_bits, o_mode, o_lo, o_hi, o_wrap, o_bits, lut, lut_s, lut_half,
-                              u_new, v_w, xc, xt)
+        if ctl == 0:
+            for j in range(m):
+                vy = adc_lo[j] + y_code[j] * adc_lsb[j]
+                w, o = _to_word(vy, s_scale, s_mode, s_lo, s_hi, s_wrap, s_bits)
+                yw[j] = w
+                overflows += o
+            # delayed measurement words y(t - delta) for a training layer
+            yd_pos = (yd_pos + 1) % dq
+            for j in range(m):
+                yd[yd_pos, j] = yw[j]
+            old = (yd_pos + 1) % dq
+            for j in range(m):
+                zc[j] = yw[j]
+                zc[m + j] = r_w[k, j]
+                zt[j] = yd[old, j]
+                zt[m + j] = yw[j]
+            # features: the training layer's state words before the update
+            for j in range(train_n):
+                features[k, j] = u[train_lo + j]
+            # 2. the fixed-point ESN: its output now (the states before the update); the
+            # row updates run between the circuit's RK4 stages in step 4
+            _esn_inputs(u, zc, zt, lay_off, m2, fs, xc, xt)
+            overflows += _esn_readout(u, mode, lay_off, Wo, fs, o_mode, o_lo, o_hi, o_wrap, o_bits,
+                                      v_w)
+        else:
+            # 2'. the NG-RC: a solve every ct ticks once the last one is done
+            if kg % ng_ct == 0 and kg >= ng_regs[2]:
+                for j in range(m):
+                    yv[j] = adc_lo[j] + y_code[j] * adc_lsb[j]
+                overflows += ngrc_eval(yv, rf[k, :m], rf[k, m:], ng_G, ng_scale, ng_pre, ng_last,
+                                       ng_k, ng_s, ng_c, ng_fs, ng_fw, ng_sh, ng_hu, ng_um,
+                                       s_scale, s_mode, s_lo, s_hi, s_wrap, s_bits, o_mode, o_lo,
+                                       o_hi, o_wrap, o_bits, ng_taps, ng_regs, ng_z, ng_feat, ng_u)
+                if ng_extra == 0:
+                    for j in range(l):
+                        cmd[j] = ng_u[j]
+                else:
+                    if ng_regs[4] != 0 and ng_regs[3] <= kg:
+                        for j in range(l):
+                            cmd[j] = pend[j]
+                    for j in range(l):
+                        pend[j] = ng_u[j]
+                    ng_regs[3] = kg + ng_extra
+                    ng_regs[4] = 1
+                    ng_regs[2] = kg + ng_extra
+            if ng_regs[4] != 0 and ng_regs[3] <= kg:
+                for j in range(l):
+                    cmd[j] = pend[j]
+                ng_regs[4] = 0
+            for j in range(l):
+                v_w[j] = cmd[j]
         # 3. DAC through the latency ring, V-to-I
         ring_pos = (ring_pos + 1) % lat1
         for j in range(l):
@@ -302,11 +563,17 @@ def run_ticks(x, p, n, nsub, h, bound, k0,
                     for j in range(l):
                         rec_vl[rec, i, j] += layer_of_out[j, c] * u[c]
             rec += 1
-        for c in range(u.shape[0]):
-            u[c] = u_new[c]
-        # 4. the analogue world: nsub RK4 steps with the current held
+        # 4. the analogue world: nsub RK4 steps with the current held (and the reservoir's
+        # row updates in their shadow)
         ok = True
-        plant_steps(x, cur, p, nsub, h, k1, k2, k3, k4, xs)
+        if ctl == 0:
+            overflows += plant_steps_rows(x, cur, p, nsub, h, k1, k2, k3, k4, xs, per, u, mode,
+                                          row_layer, A, a_vec, fw, s_mode, s_lo, s_hi, s_wrap,
+                                          s_bits, lut, lut_s, lut_half, u_new, xc, xt)
+            for c in range(u.shape[0]):
+                u[c] = u_new[c]
+        else:
+            plant_steps(x, cur, p, nsub, h, k1, k2, k3, k4, xs)
         for j in range(nx):
             if not (abs(x[j]) <= bound):
                 ok = False

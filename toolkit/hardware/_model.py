@@ -20,10 +20,11 @@ simulator ends the run as ``"diverged"`` at that tick (``t_diverged``). A :class
 adds one tick of its own: its output ``W_out u`` reads the registers the tick starts
 from, so ``y_k`` reaches ``i`` at tick ``k + 1 + latency``.
 
-For a :class:`FixedPointController`, :meth:`HardwareModel.run` uses a compiled kernel
-of the whole loop (:mod:`toolkit.hardware._emulate`); any other controller runs through
-:func:`toolkit.sim.simulate` with this model as a sampled controller (a Python call
-per tick).
+For a :class:`FixedPointController`, and for a :class:`FixedPointNGRC` (state words up
+to 32 bits, ``solve_time`` ``None`` or seconds), :meth:`HardwareModel.run` uses a
+compiled kernel of the whole loop (:mod:`toolkit.hardware._emulate`); any other
+controller runs through :func:`toolkit.sim.simulate` with this model as a sampled
+controller (a Python call per tick).
 """
 
 from __future__ import annotations
@@ -561,8 +562,9 @@ class HardwareModel:
         record_every : int, default 1
             Record every this many ticks.
         explore : callable, optional
-            Compiled path only: ``explore(t) -> (n, n_inputs)`` amperes added to the
-            command before the DAC, ``t`` measured from the start of this run.
+            Compiled path only (a FixedPointController or FixedPointNGRC):
+            ``explore(t) -> (n, n_inputs)`` amperes added to the command before the DAC,
+            ``t`` measured from the start of this run.
         modes : sequence of {0, 1, 2}, optional
             Compiled path only: per layer, 0 in control, 1 training (its output is not
             applied; it sees ``y(t - delta)`` and ``y(t)``), 2 switched off (frozen).
@@ -583,7 +585,10 @@ class HardwareModel:
         check(isinstance(record_every, (int, np.integer)) and record_every >= 1,
               f"record_every = {record_every!r}: must be a positive integer")
         check(self.controller is not None, "HardwareModel has no controller: use with_controller")
-        if isinstance(self.controller, FixedPointController):
+        from toolkit.hardware._emulate import EmulatorState, compiled_ngrc
+
+        if isinstance(self.controller, FixedPointController) or (
+                compiled_ngrc(self) and (state is None or isinstance(state, EmulatorState))):
             from toolkit.hardware._emulate import emulate
 
             return emulate(self, plant, reference, duration=duration, state=state, x0=x0,
