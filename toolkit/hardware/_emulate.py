@@ -185,11 +185,38 @@ class _Packed:
         Wout = np.concatenate(esn.W_out, axis=1)
         scale = esn.out_fmt.resolution * esn.state_fmt.resolution
         i64 = lambda a: np.ascontiguousarray(np.asarray(a, dtype=np.int64))  # noqa: E731
-        return cls(A=i64(A), lay_off=i64(offs),
+        sf = esn.state_fmt
+        # 32-bit words (and 1 << fs) as int32: the products become one vector multiply
+        narrow = esn.weight_fmt.word_bits <= 32 and sf.word_bits <= 32 and sf.frac_bits <= 30
+        A = A.astype(np.int32) if narrow else A
+        return cls(A=np.ascontiguousarray(A), lay_off=i64(offs),
                    a_vec=i64(np.repeat(np.array(esn.a, dtype=np.int64), sizes)),
                    row_layer=i64(np.repeat(np.arange(len(sizes)), sizes)), Wo=i64(Wout),
                    wo_float=np.ascontiguousarray(Wout * scale, dtype=np.float64),
                    offsets=tuple(int(o) for o in offs))
+
+    def input_limit(self, esn: FixedPointESN, u: np.ndarray) -> int:
+        """The largest input word magnitude for which every row's sum fits int64.
+
+        States never leave ``max(|u|, max |lut|)`` (each Euler step lands between the
+        state and a table value), so a row's sum is at most ``sum |W| u_max + sum |W_in|
+        z_max + |b| 2**fs``; the kernel forms the sum directly on a tick whose inputs are
+        within the limit, and split at ``fw`` otherwise (-1: never directly).
+        """
+        u_max = max(int(np.max(np.abs(u))) if u.size else 0, int(np.max(np.abs(esn.lut.table))))
+        m2 = 2 * esn.n_outputs
+        limit = 1 << 62
+        top = (1 << 63) - 1
+        for i, n in enumerate(esn.sizes):
+            rows = self.A[self.offsets[i]:self.offsets[i + 1]].astype(object)
+            for row in rows:
+                fixed = sum(abs(int(w)) for w in row[:n]) * u_max + abs(int(row[n + m2])) * (1 << esn.state_fmt.frac_bits)
+                sz = sum(abs(int(w)) for w in row[n:n + m2])
+                if fixed > top:
+                    return -1
+                if sz:
+                    limit = min(limit, (top - fixed) // sz)
+        return int(limit)
 
 
 def _fmt_args(fmt: Any) -> tuple[int, int, int, int, int]:
@@ -376,6 +403,7 @@ def emulate(hw: HardwareModel, plant: Plant, reference: Reference | ArrayLike | 
     adc_lo = np.full(m, hw.adc.v_range[0]) / gain  # the ADC in the plant's units
     adc_lsb = np.full(m, hw.adc.lsb) / gain
     u = np.concatenate(state.u).astype(np.int64) if L else np.zeros(0, np.int64)
+    z_lim = pk.input_limit(esn, u) if esn is not None else -1
     x = state.x.copy()
     y_code, yd, ring = state.y_code.copy(), state.yd.copy(), state.ring.copy()
     yd_pos, ring_pos = state.yd_pos, state.ring_pos
@@ -427,7 +455,7 @@ def emulate(hw: HardwareModel, plant: Plant, reference: Reference | ArrayLike | 
             lut_table, lut_s, lut_half,
             r_w, ex, hw.dac.v_range[0], hw.dac.lsb, float(hw.dac.max_code), hw.v2i.gain, ring, ring_pos,
             train_lo, train_n, feats,
-            record_every, rec_x[rec:], rec_y[rec:], rec_v[rec:], rec_vl[rec:], pk.wo_float, L,
+            record_every, rec_x[rec:], rec_y[rec:], rec_v[rec:], rec_vl[rec:], pk.wo_float, L, z_lim,
             int(is_ngrc), rf, ng.G, ng.pre, ng.last, ng.ints, taps, regs)
         wall += time.perf_counter() - tic
         overflows += over

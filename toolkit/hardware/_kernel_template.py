@@ -151,12 +151,12 @@ def _wide_rescale1(hi, lo, shift, mode, w_lo, w_hi, wrap, bits):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def ngrc_eval(yf, rnf, r0f, G, scale, pre, last, k, s, const, fs, fw, shift_o, has_umax, u_max,
+def ngrc_eval(yf, rf, k_row, G, scale, pre, last, k, s, const, fs, fw, shift_o, has_umax, u_max,
               s_scale, s_mode, s_lo, s_hi, s_wrap, s_bits, o_mode, o_lo, o_hi, o_wrap, o_bits,
               taps, regs, z, feat, u_out):
     """One evaluation of toolkit.hardware.FixedPointNGRC.step_words, bit for bit.
 
-    ``yf``, ``rnf``, ``r0f``: the measurement, r(t + dt) and r(t) as floats (quantised
+    ``yf``: the measurement, ``rf[k_row] = [r(t + dt), r(t)]``, as floats (quantised
     here); ``taps``: the ring of scaled measurement words, ``regs[0]`` its newest row,
     ``regs[1]`` 1 once the first sample filled it; ``z`` (3m) and ``feat`` (one entry
     per column of G) are work arrays; the output words go to ``u_out``. Returns the
@@ -165,12 +165,7 @@ def ngrc_eval(yf, rnf, r0f, G, scale, pre, last, k, s, const, fs, fw, shift_o, h
     m = yf.shape[0]
     over = 0
     for j in range(3 * m):
-        if j < m:
-            xf = yf[j]
-        elif j < 2 * m:
-            xf = rnf[j - m]
-        else:
-            xf = r0f[j - 2 * m]
+        xf = yf[j] if j < m else rf[k_row, j - m]
         w, o = _to_word(xf, s_scale, s_mode, s_lo, s_hi, s_wrap, s_bits)
         over += o
         zz, o = _fit(_rshift(w * scale, fw, s_mode), s_lo, s_hi, s_wrap, s_bits)
@@ -227,30 +222,34 @@ def ngrc_eval(yf, rnf, r0f, G, scale, pre, last, k, s, const, fs, fw, shift_o, h
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy")
-def _esn_inputs(u, zc, zt, lay_off, m2, fs, xc, xt):
-    """Each layer's extended vector: ``xc[i] = [u_i, y, r, 1 << fs, 0...]`` and ``xt[i] =
-    [u_i, y(t - delta), y, 1 << fs, 0...]`` (the zero padding is never written)."""
+def _esn_inputs(u, zc, zt, lay_off, m2, fs, xx):
+    """Each layer's extended vectors: ``xx[2 i] = [u_i, y, r, 1 << fs, 0...]`` (control)
+    and ``xx[2 i + 1] = [u_i, y(t - delta), y, 1 << fs, 0...]`` (training); the zero
+    padding is never written."""
     for i in range(lay_off.shape[0] - 1):
         o = lay_off[i]
         ni = lay_off[i + 1] - o
         for c in range(ni):
-            xc[i, c] = u[o + c]
-            xt[i, c] = u[o + c]
+            xx[2 * i, c] = u[o + c]
+            xx[2 * i + 1, c] = u[o + c]
         for c in range(m2):
-            xc[i, ni + c] = zc[c]
-            xt[i, ni + c] = zt[c]
-        xc[i, ni + m2] = np.int64(1) << fs
-        xt[i, ni + m2] = np.int64(1) << fs
+            xx[2 * i, ni + c] = zc[c]
+            xx[2 * i + 1, ni + c] = zt[c]
+        xx[2 * i, ni + m2] = np.int64(1) << fs
+        xx[2 * i + 1, ni + m2] = np.int64(1) << fs
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy")
 def _esn_rows(r0, r1, u, mode, row_layer, A, a_vec, fw, s_mode, s_lo, s_hi, s_wrap, s_bits,
-              lut, lut_s, lut_half, u_new, xc, xt):
+              lut, lut_s, lut_half, u_new, xx, plain):
     """The Euler update of the state rows ``r0 .. r1 - 1`` into ``u_new``; overflow events.
 
     ``A[r]`` is row ``r`` of its layer's ``[W | W_in | b]`` over that layer's extended
     vector, zero-padded to a common width: every row is one fixed-length dot product (the
-    compiler vectorises it; the zeros add nothing to the exact sums).
+    compiler vectorises it; the zeros add nothing to the exact sums). ``plain``: the
+    caller has checked that no sum of this tick can leave int64, so the sum is formed
+    directly (for 32-bit words one vector multiply per four or eight products); else each
+    product is split at bit ``fw``. Both give the exact sum's rounding, bit for bit.
     """
     over = 0
     mask_w = (np.int64(1) << fw) - 1
@@ -261,14 +260,20 @@ def _esn_rows(r0, r1, u, mode, row_layer, A, a_vec, fw, s_mode, s_lo, s_hi, s_wr
         if md == 2:
             u_new[r] = u[r]
             continue
-        ar = A[r]
-        xv = xc[li] if md == 0 else xt[li]
-        hi_sum = np.int64(0)
-        lo_sum = np.int64(0)
-        for c in range(nc):
-            prod = ar[c] * xv[c]
-            hi_sum += prod >> fw
-            lo_sum += prod & mask_w
+        xi = 2 * li + (0 if md == 0 else 1)  # no array views here: each would be counted
+        if plain:
+            acc = np.int64(0)
+            for c in range(nc):
+                acc += np.int64(A[r, c]) * np.int64(xx[xi, c])
+            hi_sum = acc >> fw
+            lo_sum = acc & mask_w
+        else:
+            hi_sum = np.int64(0)
+            lo_sum = np.int64(0)
+            for c in range(nc):
+                prod = np.int64(A[r, c]) * np.int64(xx[xi, c])
+                hi_sum += prod >> fw
+                lo_sum += prod & mask_w
         q = hi_sum + (lo_sum >> fw)
         if fw > 0:
             if s_mode == 0:
@@ -309,14 +314,13 @@ def _esn_readout(u, mode, lay_off, Wo, fs, o_mode, o_lo, o_hi, o_wrap, o_bits, v
     over = 0
     mask_s = (np.int64(1) << fs) - 1
     for j in range(Wo.shape[0]):
-        wj = Wo[j]
         hi_sum = np.int64(0)
         lo_sum = np.int64(0)
         for i in range(lay_off.shape[0] - 1):
             if mode[i] != 0:
                 continue
             for c in range(lay_off[i], lay_off[i + 1]):
-                prod = wj[c] * u[c]
+                prod = Wo[j, c] * u[c]
                 hi_sum += prod >> fs
                 lo_sum += prod & mask_s
         q = hi_sum + (lo_sum >> fs)
@@ -335,19 +339,20 @@ def _esn_readout(u, mode, lay_off, Wo, fs, o_mode, o_lo, o_hi, o_wrap, o_bits, v
 @numba.njit(cache=True, error_model="numpy")
 def esn_tick(u, zc, zt, mode, row_layer, A, lay_off, a_vec, m2, Wo, fs, fw,
              s_mode, s_lo, s_hi, s_wrap, s_bits, o_mode, o_lo, o_hi, o_wrap, o_bits,
-             lut, lut_s, lut_half, u_new, v_w, xc, xt):
+             lut, lut_s, lut_half, u_new, v_w, xx, plain):
     """One fixed-point tick of all layers; fills u_new and v_w, returns overflow events.
 
     ``A``: row ``r`` of its layer's ``[W | W_in | b]`` over the layer's extended vector
     ``[u_i, z (m2), 1 << fs]``, zero-padded to ``A.shape[1]`` columns; the vectors are
-    built here as ``xc[i]`` (control: ``z = [y, r]``) and ``xt[i]`` (training: ``z =
-    [y(t - delta), y]``), shape ``(n_layers, A.shape[1])``, zero beyond; ``lay_off``: the
-    layers' first rows (and the total); ``Wo``: the readout ``(l, nu)``.
+    built here as ``xx[2 i]`` (control: ``z = [y, r]``) and ``xx[2 i + 1]`` (training:
+    ``z = [y(t - delta), y]``), shape ``(2 n_layers, A.shape[1])``, zero beyond; ``lay_off``: the
+    layers' first rows (and the total); ``Wo``: the readout ``(l, nu)``; ``plain``: see
+    ``_esn_rows``.
     (``run_ticks`` runs the same three parts, the rows interleaved with the circuit.)
     """
-    _esn_inputs(u, zc, zt, lay_off, m2, fs, xc, xt)
+    _esn_inputs(u, zc, zt, lay_off, m2, fs, xx)
     over = _esn_rows(0, u.shape[0], u, mode, row_layer, A, a_vec, fw, s_mode, s_lo, s_hi,
-                     s_wrap, s_bits, lut, lut_s, lut_half, u_new, xc, xt)
+                     s_wrap, s_bits, lut, lut_s, lut_half, u_new, xx, plain)
     over += _esn_readout(u, mode, lay_off, Wo, fs, o_mode, o_lo, o_hi, o_wrap, o_bits, v_w)
     return over
 
@@ -380,7 +385,7 @@ def plant_steps(x, cur, p, nsub, h, k1, k2, k3, k4, xs):
 @numba.njit(cache=True, fastmath=False, error_model="numpy")
 def plant_steps_rows(x, cur, p, nsub, h, k1, k2, k3, k4, xs, per, u, mode, row_layer, A,
                      a_vec, fw, s_mode, s_lo, s_hi, s_wrap, s_bits, lut, lut_s, lut_half, u_new,
-                     xc, xt):
+                     xx, plain):
     """``plant_steps`` with the reservoir's row updates (``per`` rows after each RK4
     stage) written between the stages; returns the rows' overflow events.
 
@@ -397,33 +402,33 @@ def plant_steps_rows(x, cur, p, nsub, h, k1, k2, k3, k4, xs, per, u, mode, row_l
         plant_f(x, cur, x, p, k1)
         r1 = min(r + per, n_rows)
         over += _esn_rows(r, r1, u, mode, row_layer, A, a_vec, fw, s_mode, s_lo, s_hi,
-                          s_wrap, s_bits, lut, lut_s, lut_half, u_new, xc, xt)
+                          s_wrap, s_bits, lut, lut_s, lut_half, u_new, xx, plain)
         r = r1
         for j in range(nx):
             xs[j] = x[j] + 0.5 * h * k1[j]
         plant_f(xs, cur, xs, p, k2)
         r1 = min(r + per, n_rows)
         over += _esn_rows(r, r1, u, mode, row_layer, A, a_vec, fw, s_mode, s_lo, s_hi,
-                          s_wrap, s_bits, lut, lut_s, lut_half, u_new, xc, xt)
+                          s_wrap, s_bits, lut, lut_s, lut_half, u_new, xx, plain)
         r = r1
         for j in range(nx):
             xs[j] = x[j] + 0.5 * h * k2[j]
         plant_f(xs, cur, xs, p, k3)
         r1 = min(r + per, n_rows)
         over += _esn_rows(r, r1, u, mode, row_layer, A, a_vec, fw, s_mode, s_lo, s_hi,
-                          s_wrap, s_bits, lut, lut_s, lut_half, u_new, xc, xt)
+                          s_wrap, s_bits, lut, lut_s, lut_half, u_new, xx, plain)
         r = r1
         for j in range(nx):
             xs[j] = x[j] + h * k3[j]
         plant_f(xs, cur, xs, p, k4)
         r1 = min(r + per, n_rows)
         over += _esn_rows(r, r1, u, mode, row_layer, A, a_vec, fw, s_mode, s_lo, s_hi,
-                          s_wrap, s_bits, lut, lut_s, lut_half, u_new, xc, xt)
+                          s_wrap, s_bits, lut, lut_s, lut_half, u_new, xx, plain)
         r = r1
         for j in range(nx):
             x[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
     over += _esn_rows(r, n_rows, u, mode, row_layer, A, a_vec, fw, s_mode, s_lo, s_hi,
-                      s_wrap, s_bits, lut, lut_s, lut_half, u_new, xc, xt)
+                      s_wrap, s_bits, lut, lut_s, lut_half, u_new, xx, plain)
     return over
 
 
@@ -436,7 +441,7 @@ def run_ticks(x, p, n, nsub, h, bound, k0,
               o_mode, o_lo, o_hi, o_wrap, o_bits, o_scale, lut, lut_s, lut_half,
               r_w, explore, dac_lo, dac_lsb, dac_top, gain, ring, ring_pos,
               train_lo, train_n, features,
-              rec_every, rec_x, rec_y, rec_v, rec_vl, layer_of_out, n_layers,
+              rec_every, rec_x, rec_y, rec_v, rec_vl, layer_of_out, n_layers, z_lim,
               ctl, rf, ng_G, ng_pre, ng_last, ng_int, ng_taps, ng_regs):
     """Run ``n`` ticks; returns (status, ticks done, yd_pos, ring_pos, records, overflows, clips).
 
@@ -461,11 +466,11 @@ def run_ticks(x, p, n, nsub, h, bound, k0,
     yw = np.empty(m, dtype=np.int64)
     u_new = np.empty(u.shape[0], dtype=np.int64)
     v_w = np.empty(l, dtype=np.int64)
-    xc = np.zeros((max(n_layers, 1), A.shape[1]), dtype=np.int64)
-    xt = np.zeros((max(n_layers, 1), A.shape[1]), dtype=np.int64)
+    xx = np.zeros((2 * max(n_layers, 1), A.shape[1]), dtype=A.dtype)  # A's word type
     cur = np.empty(l)
     k1 = np.empty(nx); k2 = np.empty(nx); k3 = np.empty(nx); k4 = np.empty(nx); xs = np.empty(nx)
     per = -(-u.shape[0] // (4 * nsub))  # reservoir rows after each RK4 stage
+    plain = False
     overflows = 0
     clips = 0
     rec = 0
@@ -508,7 +513,13 @@ def run_ticks(x, p, n, nsub, h, bound, k0,
                 features[k, j] = u[train_lo + j]
             # 2. the fixed-point ESN: its output now (the states before the update); the
             # row updates run between the circuit's RK4 stages in step 4
-            _esn_inputs(u, zc, zt, lay_off, m2, fs, xc, xt)
+            _esn_inputs(u, zc, zt, lay_off, m2, fs, xx)
+            # the direct sum is exact when the inputs stay within z_lim (the caller's bound
+            # from the weights and the states' bound)
+            plain = True
+            for j in range(m2):
+                if abs(zc[j]) > z_lim or abs(zt[j]) > z_lim:
+                    plain = False
             overflows += _esn_readout(u, mode, lay_off, Wo, fs, o_mode, o_lo, o_hi, o_wrap, o_bits,
                                       v_w)
         else:
@@ -516,7 +527,7 @@ def run_ticks(x, p, n, nsub, h, bound, k0,
             if kg % ng_ct == 0 and kg >= ng_regs[2]:
                 for j in range(m):
                     yv[j] = adc_lo[j] + y_code[j] * adc_lsb[j]
-                overflows += ngrc_eval(yv, rf[k, :m], rf[k, m:], ng_G, ng_scale, ng_pre, ng_last,
+                overflows += ngrc_eval(yv, rf, k, ng_G, ng_scale, ng_pre, ng_last,
                                        ng_k, ng_s, ng_c, ng_fs, ng_fw, ng_sh, ng_hu, ng_um,
                                        s_scale, s_mode, s_lo, s_hi, s_wrap, s_bits, o_mode, o_lo,
                                        o_hi, o_wrap, o_bits, ng_taps, ng_regs, ng_z, ng_feat, ng_u)
@@ -555,13 +566,12 @@ def run_ticks(x, p, n, nsub, h, bound, k0,
                 rec_y[rec, j] = adc_lo[j] + y_code[j] * adc_lsb[j]
             for j in range(l):
                 rec_v[rec, j] = cur[j]
-                for i in range(n_layers):
-                    rec_vl[rec, i, j] = 0.0
-            for c in range(u.shape[0]):
-                i = row_layer[c]
-                if mode[i] == 0:
-                    for j in range(l):
-                        rec_vl[rec, i, j] += layer_of_out[j, c] * u[c]
+                for i in range(n_layers):  # each layer's output, summed in state order
+                    acc = 0.0
+                    if mode[i] == 0:
+                        for c in range(lay_off[i], lay_off[i + 1]):
+                            acc += layer_of_out[j, c] * u[c]
+                    rec_vl[rec, i, j] = acc
             rec += 1
         # 4. the analogue world: nsub RK4 steps with the current held (and the reservoir's
         # row updates in their shadow)
@@ -569,7 +579,7 @@ def run_ticks(x, p, n, nsub, h, bound, k0,
         if ctl == 0:
             overflows += plant_steps_rows(x, cur, p, nsub, h, k1, k2, k3, k4, xs, per, u, mode,
                                           row_layer, A, a_vec, fw, s_mode, s_lo, s_hi, s_wrap,
-                                          s_bits, lut, lut_s, lut_half, u_new, xc, xt)
+                                          s_bits, lut, lut_s, lut_half, u_new, xx, plain)
             for c in range(u.shape[0]):
                 u[c] = u_new[c]
         else:
