@@ -339,9 +339,11 @@ def emulate(hw: HardwareModel, plant: Plant, reference: Reference | ArrayLike | 
     check(plant.n_outputs == n_out and plant.n_inputs == n_in,
           f"the design has {n_out} inputs y and {n_in} outputs v; plant "
           f"{plant.name!r} has {plant.n_outputs} outputs and {plant.n_inputs} inputs")
+    esn: FixedPointESN | None = None
+    sizes: tuple[int, ...] = ()
     if is_ngrc:
         check(modes is None and tap is None, "modes and tap need a FixedPointController")
-        esn, L, sizes, d = None, 0, (), 0
+        L, d = 0, 0
         sf, of = ctrl.state_fmt, ctrl.out_fmt
         modes = ()
     else:
@@ -386,6 +388,7 @@ def emulate(hw: HardwareModel, plant: Plant, reference: Reference | ArrayLike | 
         lut_table, lut_s, lut_half = np.zeros(1, np.int64), 0, 0
         dt_next = float(ctrl.dt)
     else:
+        assert esn is not None
         ng = _no_ngrc(l)
         pk = _Packed.build(esn)
         fw = esn.weight_fmt.frac_bits
@@ -414,7 +417,6 @@ def emulate(hw: HardwareModel, plant: Plant, reference: Reference | ArrayLike | 
     rec_y = np.empty((n_rec, m))
     rec_v = np.empty((n_rec, l))
     rec_vl = np.zeros((n_rec, L, l))
-    rec_ticks: list[int] = []
     p = kernel_parameters(plant)
     T = hw.period
     t0, tick0 = state.t, state.tick
@@ -442,9 +444,6 @@ def emulate(hw: HardwareModel, plant: Plant, reference: Reference | ArrayLike | 
         else:
             ex = zeros_explore[:n]
         noise = (state.rng.standard_normal((n, m)) * sigma) if noisy else np.zeros((n, m))
-        # records fall on global ticks that are multiples of record_every
-        first = (-(tick0 + k)) % record_every
-        rec_ticks.extend(range(k + first, k + n, record_every))
         tic = time.perf_counter()
         code, done, yd_pos, ring_pos, nrec, over, clip = mod.run_ticks(
             x, p, n, nsub, plant.h, plant.bound, tick0 + k,
@@ -469,7 +468,8 @@ def emulate(hw: HardwareModel, plant: Plant, reference: Reference | ArrayLike | 
             break
         k += n
     overflows += counter.count
-    t_rec = t0 + np.asarray(rec_ticks[:rec], dtype=np.float64) * T
+    # records fall on the global ticks that are multiples of record_every
+    t_rec = t0 + ((-tick0) % record_every + np.arange(rec, dtype=np.int64) * record_every).astype(np.float64) * T
     parts = np.split(u, np.cumsum(sizes)[:-1]) if L else []
     final = EmulatorState(t=t0 + k * T, tick=tick0 + k, x=x, u=tuple(parts), y_code=y_code, yd=yd,
                           yd_pos=int(yd_pos), ring=ring, ring_pos=int(ring_pos), rng=state.rng,
