@@ -9,7 +9,8 @@ One clock tick of the board (1 MHz) is one ADC sample, one controller evaluation
 fixed point, the DAC, the latency ring and ten RK4 steps of the double-scroll circuit at
 h = 0.1 us. Measured, each over ``--seconds`` of circuit time unless said otherwise,
 CPU time of this process (the kernel is one thread, so CPU time is its time on one
-core even when the machine is shared):
+core even when the machine is shared), the least of ``--reps`` runs for the compiled
+loops:
 
 - the compiled loop (``HardwareModel.run`` of a ``FixedPointController``) controlling
   the circuit with the two trained 30-node layers of ``circuit-fpga``, records every tick;
@@ -19,7 +20,7 @@ core even when the machine is shared):
 - the Python path of the dESN loop (``FixedPointESN`` stepped through
   ``toolkit.sim.simulate``), over 2 ms;
 - the floating-point twin (``circuit-switch``: toolkit.rc's compiled kernel, reservoirs
-  integrated with the circuit at 0.1 us);
+  integrated with the circuit at 0.1 us), over 2 ms;
 - the NG-RC on the board (``HardwareModel`` of a ``FixedPointNGRC`` of
   ``CIRCUIT_NGRC`` trained for ``--ngrc-train`` s, one tick of solve time): the compiled
   loop, and its Python path (``HardwareModel.step`` per tick) over 2 ms;
@@ -74,7 +75,14 @@ def timed(fn):
     return out, time.perf_counter() - w, time.process_time() - c
 
 
-def _plant_alone(plant, T):
+def best_of(fn, reps):
+    """``(output, wall, cpu)`` of the run with the least CPU time of ``reps`` runs (on a
+    shared machine the fastest run is the one least disturbed by the others)."""
+    runs = [timed(fn) for _ in range(reps)]
+    return min(runs, key=lambda r: r[2])
+
+
+def _plant_alone(plant, T, reps):
     """``(wall, cpu)`` of the kernel's ten RK4 steps per tick over ``T`` circuit seconds."""
     import numba
 
@@ -93,11 +101,11 @@ def _plant_alone(plant, T):
     args = (np.array([0.3, 0.05, 1e-4]), np.array([1e-5]), kernel_parameters(plant))
     loop(args[0].copy(), args[1], args[2], 10, nsub, plant.h)
     n = int(round(T / 1e-6))
-    _, w, c = timed(lambda: loop(args[0].copy(), args[1], args[2], n, nsub, plant.h))
+    _, w, c = best_of(lambda: loop(args[0].copy(), args[1], args[2], n, nsub, plant.h), reps)
     return w, c
 
 
-def measure(T: float, ngrc_train: float) -> dict:
+def measure(T: float, ngrc_train: float, reps: int = 3) -> dict:
     """The rows of the table: ``name -> (circuit seconds, wall s, cpu s)``."""
     from toolkit.hardware import FixedPointNGRC, HardwareModel
     from toolkit.rc import CIRCUIT_NGRC, fit_ngrc
@@ -114,12 +122,12 @@ def measure(T: float, ngrc_train: float) -> dict:
     state = real.phases[-1].final_state
     hw.run(plant, ref, duration=1e-4, state=state)  # compiled and cached
     rows = {}
-    tr, w, c = timed(lambda: hw.run(plant, ref, duration=T, state=state))
+    tr, w, c = best_of(lambda: hw.run(plant, ref, duration=T, state=state), reps)
     assert tr.status == "ok"
     rows["dESN 2 x 30, compiled loop"] = (T, w, c)
-    _, w, c = timed(lambda: hw.run(plant, ref, duration=T, state=state, modes=[2, 2]))
+    _, w, c = best_of(lambda: hw.run(plant, ref, duration=T, state=state, modes=[2, 2]), reps)
     rows["reservoirs off (circuit, converters, records)"] = (T, w, c)
-    rows["circuit alone: plant_steps in a compiled loop"] = (T, *_plant_alone(plant, T))
+    rows["circuit alone: plant_steps in a compiled loop"] = (T, *_plant_alone(plant, T, reps))
     Tp = 2e-3
     py = hw.with_controller(_Shim(ctrl))
     _, w, c = timed(lambda: py.run(plant, ref, duration=Tp, x0=tr.final_state.x, seed=0))
@@ -128,14 +136,14 @@ def measure(T: float, ngrc_train: float) -> dict:
         {"realisations": 1, "repetitions": 1}), s, 0, np.random.SeedSequence(0)).design
     p_noisy = plant.replace(measurement_noise=circuit.noise_sigma(s["noise_floor"]))
     simulate(p_noisy, float_ctrl, ref, duration=1e-4, record_every=10)
-    _, w, c = timed(lambda: simulate(p_noisy, float_ctrl, ref, duration=T, record_every=10))
-    rows["float twin (circuit-switch kernel, h = 0.1 us)"] = (T, w, c)
+    _, w, c = timed(lambda: simulate(p_noisy, float_ctrl, ref, duration=Tp, record_every=10))
+    rows["float twin (circuit-switch kernel, h = 0.1 us)"] = (Tp, w, c)
     ngrc = fit_ngrc(p_noisy, ref, {**CIRCUIT_NGRC, "T_train": ngrc_train}, seed=0)
     fx = FixedPointNGRC.from_controller(ngrc)
     hw_ngrc = HardwareModel(fx, solve_time=1e-6)
     hw_ngrc.run(p_noisy, ref, duration=1e-5, seed=0)
     Tn = T if _compiled_ngrc(hw_ngrc, p_noisy) else Tp  # a tree without the compiled NG-RC: 2 ms
-    _, w, c = timed(lambda: hw_ngrc.run(p_noisy, ref, duration=Tn, seed=0))
+    _, w, c = best_of(lambda: hw_ngrc.run(p_noisy, ref, duration=Tn, seed=0), reps if Tn == T else 1)
     rows["NG-RC on the board, HardwareModel.run"] = (Tn, w, c)
     py_ngrc = hw_ngrc.with_controller(_Shim(fx))
     _, w, c = timed(lambda: py_ngrc.run(p_noisy, ref, duration=Tp, seed=0))
@@ -161,6 +169,7 @@ def _baseline(rev: str, args) -> dict | None:
         out = os.path.join(tmp, "base.json")
         env = {**os.environ, "DESN_BENCH_TREE": tree, "PYTHONPATH": tree}
         cmd = [sys.executable, os.path.abspath(__file__), "--seconds", str(args.seconds), "--no-preset",
+               "--reps", str(args.reps),
                "--ngrc-train", str(args.ngrc_train), "--json", out, "--quiet"]
         done = subprocess.run(cmd, env=env, cwd=tmp)
         if done.returncode not in (0, 1):
@@ -172,7 +181,8 @@ def _baseline(rev: str, args) -> dict | None:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seconds", type=float, default=0.2, help="circuit seconds of the kernel runs")
+    ap.add_argument("--seconds", type=float, default=0.1, help="circuit seconds of each kernel run")
+    ap.add_argument("--reps", type=int, default=3, help="runs of each compiled loop (the least CPU counts)")
     ap.add_argument("--no-preset", action="store_true", help="skip the whole-preset run")
     ap.add_argument("--ngrc-train", type=float, default=2048e-6, help="NG-RC training length in s")
     ap.add_argument("--baseline", metavar="REV", help="also measure git revision REV (first)")
@@ -184,7 +194,7 @@ def main(argv=None) -> int:
           f"Python {platform.python_version()}, load {load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f}",
           flush=True)
     base = _baseline(args.baseline, args) if args.baseline else None
-    rows = measure(args.seconds, args.ngrc_train)
+    rows = measure(args.seconds, args.ngrc_train, args.reps)
     if not args.quiet:
         print(f"{'loop':50s} {'circuit s':>9s} {'wall s':>8s} {'cpu s':>8s} {'RTF cpu':>8s} "
               f"{'us cpu/tick':>11s}" + (f" {'baseline RTF':>12s} {'speed-up':>8s}" if base else ""))
@@ -194,6 +204,11 @@ def main(argv=None) -> int:
                 bs, _, bc = base[name]
                 line += f" {bs / bc:12.4f} {(sim / c_) / (bs / bc):7.2f}x"
             print(line)
+        if base:
+            name = "circuit alone: plant_steps in a compiled loop"  # the same code in both trees
+            print(f"# the circuit-alone row runs the same code in both trees: its ratio "
+                  f"{(rows[name][0] / rows[name][2]) / (base[name][0] / base[name][2]):.2f}x is the "
+                  f"drift of the machine between the two measurements")
     get = lambda name: rows[name][0] / rows[name][2]  # noqa: E731
     rtf_desn, rtf_ngrc = get("dESN 2 x 30, compiled loop"), get("NG-RC on the board, HardwareModel.run")
     plant_us = rows["circuit alone: plant_steps in a compiled loop"][2] / rows["circuit alone: plant_steps in a compiled loop"][0]
