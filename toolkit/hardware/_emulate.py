@@ -425,13 +425,19 @@ def emulate(hw: HardwareModel, plant: Plant, reference: Reference | ArrayLike | 
     zeros_explore = np.zeros((chunk, l))
     no_rw = np.zeros((chunk, m), dtype=np.int64)
     no_rf = np.zeros((chunk, 2 * m))
+    # buffers every chunk reuses (fresh large arrays each chunk cost page faults)
+    noise_buf = np.zeros((chunk, m))
+    steps_buf = np.arange(chunk, dtype=np.int64)
+    ticks_buf = np.empty(chunk, dtype=np.int64)
+    tk_buf = np.empty(chunk)
     counter = OverflowCounter()
     overflows, clips = state.overflows, state.clips
     status, t_div = "ok", None
     k, rec, wall = 0, 0, 0.0
     while k < n_total:
         n = min(chunk, n_total - k)
-        tk = t0 + (k + np.arange(n)) * T
+        tk = np.add(np.multiply(np.add(steps_buf[:n], k, out=ticks_buf[:n]), T, out=tk_buf[:n]), t0,
+                    out=tk_buf[:n])  # t0 + (k + arange(n)) * T
         if is_ngrc:  # r(t + dt) and r(t), quantised in the kernel when the NG-RC reads them
             r_w = no_rw[:n]
             rf = np.ascontiguousarray(np.concatenate([np.asarray(ref(tk + dt_next), float).reshape(n, m),
@@ -443,7 +449,10 @@ def emulate(hw: HardwareModel, plant: Plant, reference: Reference | ArrayLike | 
             ex = np.ascontiguousarray(np.asarray(explore((k + np.arange(n)) * T), float).reshape(n, l))
         else:
             ex = zeros_explore[:n]
-        noise = (state.rng.standard_normal((n, m)) * sigma) if noisy else np.zeros((n, m))
+        noise = noise_buf[:n]
+        if noisy:  # the same draws and products as standard_normal((n, m)) * sigma
+            state.rng.standard_normal(out=noise)
+            np.multiply(noise, sigma, out=noise)
         tic = time.perf_counter()
         code, done, yd_pos, ring_pos, nrec, over, clip = mod.run_ticks(
             x, p, n, nsub, plant.h, plant.bound, tick0 + k,
