@@ -78,9 +78,9 @@ preset             per seed  preset (geo. mean)  rule (geo. mean)    sigma refin
   6e-5, 5e-5, 1e-4; the step alone, ``h = 0.05``, moves seed 2 by 3.6x): at this level a
   seed's offset is a draw, and the geometric means (1.2x apart) compare the two.
 * The circuit: the rule's ``sigma`` from the amplitude alone (1.99; Table 3 0.95) gives
-  0.08 to 0.63 V (no control) and so did ``c = 4.7 us`` with Table 3's ``sigma``
-  when the rule also coarsened the step to 0.5 us (the 9 mV per sample then carries 5x
-  the noise power per unit bandwidth). With the circuit's own 0.1 us step and the
+  0.08 to 0.63 V (no control), and so does a quarter of it while the rule coarsens the
+  step to 0.5 us (0.17 - 0.33 V on seeds 0-2; the 9 mV per sample then carries 5x the
+  noise power per unit bandwidth; 0.026 - 0.031 V at 0.1 us). With the circuit's own 0.1 us step and the
   refined ``sigma = 0.25`` the rule's ``c = delta = lambda = 4.7 us`` (Table 3: 24, 8,
   24 us) controls within 1.5x - 2.9x of the preset on every seed; ``desn run
   circuit-switch --auto`` (seed 0, 5 realisations x 30 periods): layer 2 32.1 mV, the
