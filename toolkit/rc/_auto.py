@@ -79,7 +79,7 @@ preset             per seed  preset (geo. mean)  rule (geo. mean)    sigma refin
   seed's offset is a draw, and the geometric means (1.2x apart) compare the two.
 * The circuit: the rule's ``sigma`` from the amplitude alone (1.99; Table 3 0.95) gives
   0.08 to 0.63 V (no control), and so does a quarter of it while the rule coarsens the
-  step to 0.5 us (0.17 - 0.33 V on seeds 0-2; the 9 mV per sample then carries 5x the
+  step to 0.5 us (0.10 - 0.33 V on seeds 0-2; the 9 mV per sample then carries 5x the
   noise power per unit bandwidth; 0.026 - 0.031 V at 0.1 us). With the circuit's own 0.1 us step and the
   refined ``sigma = 0.25`` the rule's ``c = delta = lambda = 4.7 us`` (Table 3: 24, 8,
   24 us) controls within 1.5x - 2.9x of the preset on every seed; ``desn run
