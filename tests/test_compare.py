@@ -285,11 +285,45 @@ def test_the_margin_column_agrees_with_simulation(name, controllers):
     perturbation of its equilibrium shrinks in simulation; the others say why not."""
     result = compare(_quick(name, duration=4.0, window=1.0) if name != "mg-uss" else name,
                      controllers=controllers, n_starts=1, studies=())
+    _margins_agree(result)
+
+
+def _margins_agree(result, every_row=False):
+    """Each row with a margin agrees with its simulation check by the check's factor
+    (``toolkit.analysis.agrees``: growth below 1e-2 where stable, above 1e2 where not, over
+    a horizon that moves the slowest mode by 1e4); the others say why they have none."""
     for r in result.rows:
         if r.starts == 0:
             continue
         if r.margin is None:
-            assert r.margin_note, r.controller  # e.g. a delay plant, delayed feedback
+            assert not every_row, (r.controller, r.margin_note)
+            assert r.margin_note, r.controller  # e.g. a delay plant
             continue
         stable = r.margin < 0 if r.margin_kind == "continuous" else r.margin < 1
+        assert r.margin_agrees is True, (r.controller, r.margin, r.margin_growth, r.margin_horizon)
         assert stable == (r.margin_growth < 1), (r.controller, r.margin, r.margin_growth)
+
+
+def _quick_circuit(**changes):
+    exp = get_experiment("circuit-uss")
+    return exp.replace(compare=exp.compare.replace(**{"duration": 256e-6, "window": 128e-6, **changes}))
+
+
+def test_the_circuit_uss_margin_column_agrees_with_simulation():
+    """circuit-uss (V1, V2 measured, v1 actuated): the sampled rows get a margin and agree
+    with the simulation check; ETDAS, which does not hold the USS, is unstable there."""
+    result = compare(_quick_circuit(), controllers=["lqg", "ngrc", "etdas", "lqr-oracle"], n_starts=1,
+                     studies=())
+    _margins_agree(result, every_row=True)
+    rows = {r.controller: r for r in result.rows}
+    assert rows["etdas"].margin > 1 and rows["lqg"].margin < 1
+
+
+@pytest.mark.slow
+def test_every_circuit_uss_row_has_a_margin_that_agrees_with_simulation():
+    """Every row of circuit-uss in float (dESN, its layer 1, NG-RC, LQG, EKF-NMPC, ETDAS,
+    the oracles): a margin, and it agrees with the simulation check."""
+    result = compare("circuit-uss", n_starts=1, studies=())
+    assert {r.controller for r in result.rows} >= {"desn", "desn-layer1", "ngrc", "lqg", "ekf-nmpc", "etdas",
+                                                     "lqr-oracle", "nmpc-oracle"}
+    _margins_agree(result, every_row=True)

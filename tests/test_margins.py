@@ -78,11 +78,22 @@ def test_deep_esn_margin_includes_every_layer(lorenz_task, small_lorenz_esn):
     assert abs(m.value - single.value) < 1e-6 * abs(single.value)
 
 
+class _UserLaw:
+    """A user's sampled controller: no linearisation is known for it."""
+
+    dt, n_inputs, n_outputs, needs = 0.01, 3, 3, "nothing"
+
+    def reset(self, seed=None):
+        return None
+
+    def step(self, state, t, y, reference):
+        return np.zeros(3), state
+
+
 def test_margin_bad_input(lorenz_task):
     plant, uss, ref = lorenz_task
-    ctrl = DelayedFeedbackController(K=2.0, T=0.2, dt=0.01, n_outputs=3)
-    with pytest.raises(ConfigError, match="no linearisation of DelayedFeedbackController"):
-        closed_loop_margin(plant, ctrl, ref)
+    with pytest.raises(ConfigError, match="no linearisation of _UserLaw"):
+        closed_loop_margin(plant, _UserLaw(), ref)
     with pytest.raises(ConfigError, match="constant target"):
         from toolkit.references import Ellipse
 
@@ -134,3 +145,35 @@ def test_step_cost_reports_each_path(lorenz_task, small_lorenz_esn):
     cost = step_cost(nmpc, plant, ref, x0=uss.x + 1.0, duration=0.5)
     assert cost.path == "CasADi solver" and cost.steps == 25 and cost.iterations_mean > 0
     assert cost.macs is None
+
+
+@pytest.mark.parametrize("gain, stable", [(2.0, True), (-1.0, False)])
+def test_delayed_feedback_margin_is_its_delay_line(lorenz_task, gain, stable):
+    """Pyragas feedback at the USS: the delay line (T / dt samples) is the loop's state;
+    the margin agrees with simulation over the horizon it sizes."""
+    from toolkit.analysis import agrees, check_horizon
+
+    plant, _, ref = lorenz_task
+    ctrl = DelayedFeedbackController(K=gain, T=0.2, dt=0.01, n_outputs=3)
+    m = closed_loop_margin(plant, ctrl, ref)
+    # radius 0.9825 (K = 2) and 1.0153 (K = -1): the y and F lines of 20 samples each
+    assert m.kind == "discrete" and m.n_internal == 2 * 20 * 3 and m.offset < 1e-9
+    T = check_horizon(m, h=plant.h)
+    g = perturbation_growth(plant, ctrl, ref, m, duration=T)
+    assert 0 <= abs(m.rate) * T - np.log(1e4) <= abs(m.rate) * 0.01 + 1e-9  # ln(1e4) / |rate|, whole samples
+    assert m.stable is stable and agrees(m, g), (m.value, g)
+
+
+def test_check_horizon_is_sized_by_the_margin():
+    """ln(1e4) / |ln(radius) / dt|, in whole samples; a neutral loop gets the longest horizon."""
+    from toolkit.analysis import Margin, check_horizon
+
+    def margin(value, kind="discrete", dt=1e-6):
+        return Margin(kind=kind, value=value, stable=value < (1 if kind == "discrete" else 0), eigenvalues=np.zeros(1),
+                      jacobian=np.zeros((1, 1)), x_eq=np.zeros(1), z_eq=np.zeros(0), offset=0.0, controller="x",
+                      dt=dt if kind == "discrete" else None)
+
+    # the circuit's LQG: radius 0.9747 per 1 us -> 9.21 / 0.02562 = 359.5 samples
+    assert check_horizon(margin(0.974703), h=1e-7) == pytest.approx(360e-6)
+    assert check_horizon(margin(-5.0, "continuous"), h=1e-3) == pytest.approx(1.843, abs=1e-3)
+    assert check_horizon(margin(1.0), h=1e-7, max_steps=1000) == pytest.approx(1000 * 1e-7)

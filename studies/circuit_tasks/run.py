@@ -109,8 +109,28 @@ def _cell(st, n_seeds):
     return f"{txt} (n={st['n']})" if st["n"] == n_seeds else f"{txt} ({st['n']}/{n_seeds})"
 
 
-def report(out: Path) -> dict:
-    """Aggregate ``runs.jsonl`` into ``table.json`` and the README's Markdown table."""
+def _merged(old_md: str, new_md: str) -> str:
+    """The README's table with each cell that ``new_md`` has (not "–") taken from it, the
+    rest kept: a run of some rows updates those cells only."""
+    def rows(md):
+        return {line.split(" | ")[0]: line for line in md.splitlines() if line.startswith("| ")}
+    new = rows(new_md)
+    out = []
+    for line in old_md.splitlines():
+        key = line.split(" | ")[0]
+        if line.startswith("| ") and key in new and not line.startswith("| row |"):
+            a = line.strip("|").split(" | ")
+            b = new[key].strip("|").split(" | ")
+            cells = [y.strip() if y.strip() != "–" else x.strip() for x, y in zip(a, b)] if len(a) == len(b) else b
+            line = "| " + " | ".join(c.strip() for c in cells) + " |"
+        out.append(line)
+    return "\n".join(out)
+
+
+def report(out: Path, merge: bool = False) -> dict:
+    """Aggregate ``runs.jsonl`` into ``table.json`` and the README's Markdown table
+    (``merge``: only the cells these runs have replace the README's; the noise-floor and
+    paper lines are kept)."""
     recs = [json.loads(line) for line in (out / "runs.jsonl").read_text().splitlines() if line.strip()]
     labels = [("dESN layer 1", "desn", 0), ("dESN layer 2", "desn", 1), ("NG-RC", "ngrc", 0),
               ("NG-RC, delay-aware (2 ticks)", "ngrc-delay2", 0), ("LQG", "lqg", 0),
@@ -156,6 +176,9 @@ def report(out: Path) -> dict:
     text = readme.read_text()
     a, b = "<!-- table -->", "<!-- /table -->"
     if a in text and b in text:
+        if merge:
+            kept = [ln for ln in md.splitlines() if not ln.startswith(("| noise floor", "| paper"))]
+            md = _merged(text[text.index(a) + len(a):text.index(b)].strip(), "\n".join(kept))
         text = text[:text.index(a) + len(a)] + "\n" + md + "\n" + text[text.index(b):]
         readme.write_text(text)
     print(md)
@@ -173,6 +196,8 @@ def main(argv=None) -> int:
     ap.add_argument("--tasks", default=",".join(TASKS))
     ap.add_argument("--rows", default="", help="comma list of rows (default: all)")
     ap.add_argument("--boards", default=",".join(BOARDS))
+    ap.add_argument("--merge", action="store_true",
+                    help="report: replace only the README cells these runs have")
     a = ap.parse_args(argv)
     tic = time.perf_counter()
     if a.command == "table":
@@ -180,7 +205,7 @@ def main(argv=None) -> int:
               rows=tuple(x for x in a.rows.split(",") if x), boards=tuple(a.boards.split(",")),
               realisations=a.realisations)
     else:
-        report(a.out)
+        report(a.out, merge=a.merge)
     print(f"{a.command}: {time.perf_counter() - tic:.0f} s", file=sys.stderr)
     return 0
 

@@ -18,8 +18,24 @@ linearised with everything that carries state:
   through their finite-horizon Riccati recursion with their terminal weight, which is
   the sensitivity of the optimiser's solution at the target when no bound is active.
   The **spectral radius** is the margin (stable if below 1).
+- **Sampled learned and model-free laws**: the NG-RC (its law as a polynomial of the
+  measurement and its delay taps, the taps part of the loop's state; a learned law
+  holds a point near, not at, the target, found by a Newton rootfinder as for the
+  reservoirs) and delayed feedback (Pyragas / ETDAS: the delay lines of ``y`` and ``F``
+  are the loop's state; it holds any steady state of the free plant).
 
 Which families are linearised, and how, is one table (:data:`LINEARISERS`).
+
+**The check against simulation** (:func:`perturbation_growth`) runs the loop from its
+equilibrium plus a small perturbation for a horizon sized by the margin itself
+(:func:`check_horizon`): long enough that the slowest mode, ``exp(rate T)`` with
+``rate`` the abscissa or ``ln(radius) / dt``, has shrunk or grown by ``factor``
+(default :data:`CHECK_FACTOR` = 1e4). A loop agrees with its margin
+(:func:`agrees`) when the perturbation shrank below ``factor ** -0.5`` (stable) or grew
+beyond ``factor ** 0.5`` (unstable): the square root leaves a factor 100 either way
+for the perturbation's projection on the slowest mode and for the transient gain of a
+non-normal loop. Reservoir loops run in the compiled kernel, sampled ones through
+the simulator's zero-order hold; neither pays for more than the margin asks.
 """
 
 from __future__ import annotations
@@ -32,8 +48,9 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .._errors import ConfigError, check
-from ..baselines import (ExtendedKalman, LinearMPCController, LQRController, NMPCController,
-                         ObservedController, Saturated, SteadyStateKalman, lift_reference)
+from ..baselines import (DelayedFeedbackController, ExtendedKalman, LinearMPCController, LQRController,
+                         NMPCController, ObservedController, Saturated, SteadyStateKalman, lift_reference)
+from ..rc import NGRCController
 from ..references import Constant, Reference
 
 if TYPE_CHECKING:
@@ -65,6 +82,8 @@ class Margin:
         ``|g(x_eq) - r|``: how far from the target the closed loop's equilibrium is.
     controller : str
         The controller's type name.
+    dt : float or None
+        The sample period of a discrete margin (``None`` for a continuous one).
     """
 
     kind: str
@@ -76,11 +95,21 @@ class Margin:
     z_eq: np.ndarray = field(repr=False)
     offset: float
     controller: str
+    dt: float | None = None
 
     @property
     def n_internal(self) -> int:
         """Dimension of the controller's internal state in the Jacobian."""
         return len(self.z_eq)
+
+    @property
+    def rate(self) -> float:
+        """The slowest mode's exponential rate per unit time: the abscissa, or
+        ``ln(radius) / dt`` (negative: stable)."""
+        if self.kind == "continuous":
+            return float(self.value)
+        assert self.dt is not None
+        return float(np.log(max(self.value, 1e-300)) / self.dt)
 
 
 def _target_output(plant: Plant, target: ArrayLike | Reference) -> np.ndarray:
@@ -192,6 +221,7 @@ class _Law:
     Cc: np.ndarray
     Dc: np.ndarray
     v_t: np.ndarray
+    x_eq: np.ndarray | None = None  # the loop's equilibrium when it is not the target
 
 
 def _static(K_state: np.ndarray, Cinv: np.ndarray, v_t: ArrayLike) -> _Law:
@@ -216,12 +246,12 @@ def _state_gain(ctrl: Any, x_t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     raise ConfigError(f"closed_loop_margin: no linearisation of {type(ctrl).__name__}")
 
 
-def _full_state_law(plant: Plant, ctrl: Any, x_t: np.ndarray) -> _Law:
+def _full_state_law(plant: Plant, ctrl: Any, x_t: np.ndarray, r: np.ndarray) -> _Law:
     K, v_t = _state_gain(ctrl, x_t)
     return _static(K, ctrl.Cinv, v_t)
 
 
-def _observed_law(plant: Plant, ctrl: ObservedController, x_t: np.ndarray) -> _Law:
+def _observed_law(plant: Plant, ctrl: ObservedController, x_t: np.ndarray, r: np.ndarray) -> _Law:
     K, v_t = _state_gain(ctrl.controller, x_t)
     obs = ctrl.observer
     if isinstance(obs, SteadyStateKalman):
@@ -237,6 +267,90 @@ def _observed_law(plant: Plant, ctrl: ObservedController, x_t: np.ndarray) -> _L
     return _Law(Ac=G @ IMC, Bc=G @ M, Cc=-K @ IMC, Dc=-K @ M, v_t=np.asarray(v_t))
 
 
+def _equilibrium(plant: Plant, v_of_y: ca.Function | None, x_t: np.ndarray, who: str) -> np.ndarray:
+    """The plant state nearest ``x_t`` where ``f(x, v(g(x))) = 0``: the sampled loop's
+    fixed point (the input held over a sample is the same at every sample there)."""
+    x = ca.SX.sym("x", plant.n_states)
+    pv = ca.DM(plant.p)
+    v = v_of_y(plant.g_fun(x, pv)) if v_of_y is not None else ca.DM.zeros(plant.n_inputs)
+    fx = plant.f_fun(x, v, x, pv)
+    F = ca.Function("eq", [x], [fx])
+    J = ca.Function("J", [x], [ca.jacobian(fx, x)])
+    x_eq = np.asarray(ca.rootfinder("eq", "newton", F, {"abstol": 1e-300, "max_iter": 50,
+                                                          "error_on_fail": False})(x_t)).ravel()
+    res = np.inf
+    if np.all(np.isfinite(x_eq)):  # the next Newton correction, in the state's own units
+        with np.errstate(all="ignore"):
+            dx = np.linalg.lstsq(np.asarray(J(x_eq)), np.asarray(F(x_eq)).ravel(), rcond=None)[0]
+        res = float(np.max(np.abs(dx)) / (float(np.max(np.abs(x_t))) or 1.0))
+    check(res < 1e-9 and np.linalg.norm(x_eq - x_t) < 0.5 * max(1e-9, float(np.linalg.norm(x_t))),
+          f"closed_loop_margin: the closed loop of {who} has no equilibrium near the target "
+          f"(Newton residual {res:.3g}); the margin is undefined")
+    return x_eq
+
+
+def _shift(blocks: int, m: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A delay line of ``blocks`` samples of length ``m``, oldest first: ``(S, E, P0)``
+    with ``line+ = S line + E y`` and ``P0 line`` the oldest sample."""
+    N = blocks * m
+    S = np.eye(N, k=m)
+    E = np.zeros((N, m))
+    E[N - m:] = np.eye(m)
+    P0 = np.zeros((m, N))
+    P0[:, :m] = np.eye(m)
+    return S, E, P0
+
+
+def _ngrc_law(plant: Plant, ctrl: Any, x_t: np.ndarray, r: np.ndarray) -> _Law:
+    """The NG-RC's law ``u = G [O(y_n, y_{n-s}, ...), r, r]`` linearised in the current
+    measurement and its delay taps (the taps are the loop's state), at the loop's own
+    fixed point (a learned model holds a point near the target)."""
+    f = ctrl.features_
+    m, H = f.n_outputs, f.history
+    y = ca.SX.sym("y", m)
+    past = ca.SX.sym("past", H * m)  # y_{n-H} .. y_{n-1}, oldest first
+    rows = [past[i * m:(i + 1) * m] for i in range(H)] + [y]
+    lin = ca.vertcat(*[rows[H - j * f.s] for j in range(f.k)]) * float(f.input_scale)
+    parts: list[Any] = [ca.DM.ones(1)] if f.constant else []
+    parts.append(lin)
+    for idx in f.exponents:
+        term: Any = 1
+        for i in idx:
+            term = term * lin[i]
+        parts.append(term)
+    G = np.asarray(ctrl.gain_matrix_, float)
+    nf = f.n_features
+    v = ca.DM(G[:, :nf]) @ ca.vertcat(*parts) + ca.DM(G[:, nf:nf + m] @ r + G[:, nf + m:nf + 2 * m] @ r)
+    law = ca.Function("law", [y, past], [v, ca.jacobian(v, y), ca.jacobian(v, past)])
+    static = ca.Function("static", [y], [law(y, ca.repmat(y, H, 1))[0]])
+    x_eq = _equilibrium(plant, static, x_t, type(ctrl).__name__)
+    y_eq = plant.output(x_eq)
+    v_eq, Dv, Cv = (np.asarray(a) for a in law(y_eq, np.tile(y_eq, H)))
+    v_eq = v_eq.ravel()
+    if ctrl.u_max is not None:  # a clipped component does not respond
+        free = (np.abs(v_eq) < float(ctrl.u_max)).astype(float)[:, None]
+        Dv, Cv, v_eq = free * Dv, free * Cv, np.clip(v_eq, -ctrl.u_max, ctrl.u_max)
+    S, E, _ = _shift(H, m)
+    return _Law(Ac=S, Bc=E, Cc=Cv.reshape(len(v_eq), H * m), Dc=Dv, v_t=v_eq, x_eq=x_eq)
+
+
+def _delayed_feedback_law(plant: Plant, ctrl: DelayedFeedbackController, x_t: np.ndarray,
+                          r: np.ndarray) -> _Law:
+    """Pyragas / ETDAS: ``F = (1 - R) y(t - T) + R F(t - T)``, ``v = K (F - y)``, with
+    the delay lines of ``y`` and ``F`` (``T / dt`` samples each) as the loop's state. The
+    feedback vanishes at every steady state of the free plant: it is linearised at the
+    one nearest the target, switched on (``switch_on="near"`` is on there)."""
+    m, nT, R = ctrl.n_outputs, ctrl.n_T, float(ctrl.R_e)
+    K = np.asarray(ctrl.K, float)
+    x_eq = _equilibrium(plant, None, x_t, type(ctrl).__name__)
+    S, E, P0 = _shift(nT, m)
+    Z = np.zeros_like(S)
+    Ac = np.block([[S, Z], [(1.0 - R) * E @ P0, S + R * E @ P0]])
+    Bc = np.vstack([E, np.zeros_like(E)])
+    Cc = K @ np.hstack([(1.0 - R) * P0, R * P0])
+    return _Law(Ac=Ac, Bc=Bc, Cc=Cc, Dc=-K, v_t=np.zeros(K.shape[0]), x_eq=x_eq)
+
+
 #: controller type -> how its law is linearised (sampled) ; reservoir controllers are
 #: recognised by ``compiled_layers()``
 LINEARISERS: dict[type, Callable[..., _Law]] = {
@@ -244,6 +358,8 @@ LINEARISERS: dict[type, Callable[..., _Law]] = {
     NMPCController: _full_state_law,
     LinearMPCController: _full_state_law,
     ObservedController: _observed_law,
+    NGRCController: _ngrc_law,
+    DelayedFeedbackController: _delayed_feedback_law,
 }
 
 
@@ -253,21 +369,22 @@ def _sampled_margin(plant: Plant, controller: Any, r: np.ndarray, x_t: np.ndarra
         raise ConfigError(f"closed_loop_margin: no linearisation of {type(controller).__name__}; "
                           f"linearised: reservoir controllers, {', '.join(t.__name__ for t in LINEARISERS)}")
     check(not plant.has_delay, "closed_loop_margin: delay plants are not linearised here")
-    law = lin(plant, controller, x_t)
+    law = lin(plant, controller, x_t, r)
+    x_eq = x_t if law.x_eq is None else law.x_eq
     dt = float(controller.dt)
     n_hold = int(round(dt / plant.h))
     check(n_hold >= 1 and abs(n_hold * plant.h - dt) < 1e-9 * dt,
           f"controller dt = {dt}: must be a multiple of the plant step h = {plant.h}")
-    _, Ap, Bp = (np.asarray(a) for a in rk4_map(plant, dt, n_hold)(x_t, law.v_t))
-    C = plant.jacobians(x_t)[3]
+    _, Ap, Bp = (np.asarray(a) for a in rk4_map(plant, dt, n_hold)(x_eq, law.v_t))
+    C = plant.jacobians(x_eq)[3]
     ns = law.Ac.shape[0]
     J = np.block([[Ap + Bp @ law.Dc @ C, Bp @ law.Cc],
                   [law.Bc @ C, law.Ac]]) if ns else Ap + Bp @ law.Dc @ C
     eig = np.linalg.eigvals(J)
     value = float(np.max(np.abs(eig)))
-    offset = float(np.linalg.norm(plant.output(x_t) - r))
+    offset = float(np.linalg.norm(plant.output(x_eq) - r))
     return Margin(kind="discrete", value=value, stable=value < 1, eigenvalues=eig, jacobian=J,
-                  x_eq=x_t, z_eq=np.zeros(ns), offset=offset, controller=type(controller).__name__)
+                  x_eq=x_eq, z_eq=np.zeros(ns), offset=offset, controller=type(controller).__name__, dt=dt)
 
 
 def closed_loop_margin(plant: Plant, controller: Controller, target: ArrayLike | Reference) -> Margin:
@@ -314,16 +431,80 @@ def closed_loop_margin(plant: Plant, controller: Controller, target: ArrayLike |
     return _sampled_margin(plant, controller, r, x_t)
 
 
+#: how far the check's horizon lets the slowest mode shrink or grow (see the module docstring)
+CHECK_FACTOR = 1e4
+
+
+def check_horizon(margin: Margin, factor: float = CHECK_FACTOR, *, h: float, max_steps: int = 2_000_000) -> float:
+    """The simulation horizon of the check: ``ln(factor) / |rate|``, whole samples.
+
+    Parameters
+    ----------
+    margin : Margin
+    factor : float, default :data:`CHECK_FACTOR`
+        How much the slowest mode ``exp(rate T)`` shrinks (stable) or grows (unstable) over
+        the horizon; ``> 1``.
+    h : float
+        The plant step (the horizon is a whole number of steps, and of samples for a
+        discrete margin).
+    max_steps : int, default 2_000_000
+        The longest horizon in plant steps (a margin within ``ln(factor) / (max_steps h)``
+        of neutral is not separated; :func:`agrees` says so).
+
+    Returns
+    -------
+    float
+        The horizon, at least ten samples (discrete) or 100 plant steps (continuous).
+    """
+    check(np.isfinite(factor) and factor > 1, f"factor = {factor!r}: must be > 1")
+    unit = float(margin.dt) if margin.kind == "discrete" and margin.dt else h
+    n_min = 10 if margin.kind == "discrete" else 100
+    rate = abs(margin.rate)
+    n_max = max(n_min, int(max_steps * h / unit))
+    n = n_max if rate * n_max * unit <= np.log(factor) else int(np.ceil(np.log(factor) / (rate * unit)))
+    steps = max(n_min, n) * unit / h
+    return float(round(steps) * h)
+
+
+def agrees(margin: Margin, growth: float, factor: float = CHECK_FACTOR) -> bool | None:
+    """Whether the simulated growth of a perturbation over :func:`check_horizon` agrees
+    with the margin: ``growth < factor ** -0.5`` for a stable margin, ``> factor ** 0.5``
+    for an unstable one; ``None`` where it falls in between (not separated).
+
+    Parameters
+    ----------
+    margin : Margin
+    growth : float
+        From :func:`perturbation_growth` (``inf``: the loop diverged).
+    factor : float, default :data:`CHECK_FACTOR`
+
+    Returns
+    -------
+    bool or None
+    """
+    lo, hi = factor ** -0.5, factor ** 0.5
+    if growth < lo:
+        return bool(margin.stable)
+    if growth > hi:
+        return not margin.stable
+    return None
+
+
 def perturbation_growth(plant: Plant, controller: Controller, target: ArrayLike | Reference,
                         margin: Margin | None = None, *, eps: float = 1e-3,
-                        duration: float = 10.0, seed: int = 0) -> float:
+                        duration: float | None = None, factor: float = CHECK_FACTOR,
+                        scale: ArrayLike | None = None, seed: int = 0) -> float:
     """Simulate the loop from its equilibrium plus a small perturbation; return the growth.
 
-    The plant starts at ``x_eq + eps * d`` (``d`` a random unit vector from ``seed``),
-    a reservoir controller at its equilibrium state ``z_eq``, a sampled one from its
-    reset (an observer from its prior at the target); the result is
-    ``|x(duration) - x_eq| / eps``. A stable margin should give a ratio well below 1, an
-    unstable one well above (the check :func:`closed_loop_margin` is tested by).
+    The plant starts at ``x_eq + eps * scale * d`` (``d`` a random unit vector from
+    ``seed``), a reservoir controller at its equilibrium state ``z_eq`` with every layer
+    engaged, a sampled one from its reset (an observer from its prior at the target, a
+    delay line or NG-RC taps filled with the first measurement); the plant's noise is
+    switched off (the margin is that of the deterministic loop). The result is
+    ``|(x(duration) - x_eq) / scale| / eps``. A stable margin should give a ratio well
+    below 1, an unstable one well above (:func:`agrees`; the check
+    :func:`closed_loop_margin` is tested by). Reservoir loops run in the compiled
+    kernel; sampled ones through the simulator's zero-order hold.
 
     Parameters
     ----------
@@ -333,9 +514,15 @@ def perturbation_growth(plant: Plant, controller: Controller, target: ArrayLike 
     margin : Margin, optional
         Its :func:`closed_loop_margin` (computed if not given).
     eps : float, default 1e-3
-        Size of the perturbation of the plant state.
-    duration : float, default 10
-        A multiple of ``plant.h``.
+        Size of the perturbation of the plant state (in units of ``scale``).
+    duration : float, optional
+        A multiple of ``plant.h``; default :func:`check_horizon` of the margin and
+        ``factor``.
+    factor : float, default :data:`CHECK_FACTOR`
+        See :func:`check_horizon` (used when ``duration`` is not given).
+    scale : array_like, shape (n_states,), optional
+        The states' units for the perturbation and its norm (default 1 each: e.g.
+        ``(1, 1, 1e-3)`` puts the circuit's current in mA beside its volts).
     seed : int, default 0
 
     Returns
@@ -349,9 +536,15 @@ def perturbation_growth(plant: Plant, controller: Controller, target: ArrayLike 
 
     check(eps > 0 and np.isfinite(eps), f"eps = {eps!r}: must be positive")
     margin = closed_loop_margin(plant, controller, target) if margin is None else margin
+    w = np.ones(plant.n_states) if scale is None else np.broadcast_to(np.asarray(scale, float), (plant.n_states,))
+    check(bool(np.all(np.isfinite(w)) and np.all(w > 0)), f"scale = {scale!r}: must be positive, one per state")
+    if duration is None:
+        duration = check_horizon(margin, factor, h=plant.h)
+    if np.any(plant.measurement_noise) or np.any(plant.process_noise):
+        plant = plant.replace(measurement_noise=0.0, process_noise=0.0)
     rng = np.random.default_rng(seed)
     d = rng.standard_normal(plant.n_states)
-    x0 = margin.x_eq + eps * d / np.linalg.norm(d)
+    x0 = margin.x_eq + eps * w * d / np.linalg.norm(d)
     ref = Constant(_target_output(plant, target))
     state = initial_state(plant, x0=x0, seed=seed,
                           history=max(1, int(round(float(getattr(controller, "delta", 0.0) or 0.0) / plant.h))))
@@ -360,8 +553,10 @@ def perturbation_growth(plant: Plant, controller: Controller, target: ArrayLike 
         while isinstance(inner, Saturated):
             inner = inner.controller
         sizes = np.cumsum([0] + [lay.W.shape[0] for lay in inner.compiled_layers()])
-        state = replace(state, u=tuple(margin.z_eq[a:b].copy() for a, b in zip(sizes[:-1], sizes[1:])))
-    traj = cast("Trajectory", simulate(plant, controller, ref, duration=duration, state=state, record_every=100))
+        state = replace(state, u=tuple(margin.z_eq[a:b].copy() for a, b in zip(sizes[:-1], sizes[1:])),
+                        engaged=True)
+    every = max(1, min(10_000, int(round(duration / plant.h))))
+    traj = cast("Trajectory", simulate(plant, controller, ref, duration=duration, state=state, record_every=every))
     if traj.diverged:
         return float("inf")
-    return float(np.linalg.norm(cast("LoopState", traj.final_state).x - margin.x_eq) / eps)
+    return float(np.linalg.norm((cast("LoopState", traj.final_state).x - margin.x_eq) / w) / eps)

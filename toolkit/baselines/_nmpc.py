@@ -41,6 +41,9 @@ if TYPE_CHECKING:
 SOLVERS = ("ipopt", "sqp")
 
 
+#: the SQP method's status when its step cannot improve the iterate further
+_STALLED = "Search_Direction_Becomes_Too_Small"
+
 @dataclass(frozen=True)
 class NMPCState:
     """State of an :class:`NMPCController`.
@@ -206,7 +209,11 @@ class NMPCController:
             iters = int(st.get("iter_count", 0))
             secs = float(st.get("t_wall_total", 0.0))
             w = np.asarray(sol["x"]).ravel()
-            ok = bool(st.get("success", False)) and bool(np.all(np.isfinite(w)))
+            # "search direction too small": the SQP cannot improve its iterate (its KKT
+            # tolerances are absolute, out of reach near the target of an SI-scaled problem
+            # such as the circuit's): the iterate is the solution, not a failure
+            ok = (bool(st.get("success", False)) or st.get("return_status") == _STALLED) \
+                and bool(np.all(np.isfinite(w)))
         except RuntimeError:  # an evaluation error inside the solver
             ok = False
         common: dict[str, Any] = dict(history=hist, solves=state.solves + 1, iterations=state.iterations + iters,

@@ -79,7 +79,8 @@ def _margin(r: Any) -> str:
     if r.get("margin") is None:
         return "–" if not r.get("margin_note") else f"– ({r.get('margin_note')})"
     word = "abscissa" if r.get("margin_kind") == "continuous" else "radius"
-    return f"{word} {_num(r['margin'])} (growth {_num(r.get('margin_growth'))})"
+    over = f" over {_num(r['margin_horizon'])}" if r.get("margin_horizon") is not None else ""
+    return f"{word} {_num(r['margin'])} (growth {_num(r.get('margin_growth'))}{over})"
 
 
 def study_table(result: CompareResult, study: str) -> tuple[list[str], list[list[str]]]:

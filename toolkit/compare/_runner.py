@@ -521,13 +521,12 @@ def _evaluate(session: _Session, spec: ControllerSpec, plant: Plant, key: str, *
     if cost is not None:
         _cost_columns(row, cost)
     if margins and ctrl is not None and not session.design.get("margins", True):
-        row.margin_note = ("not computed for this task (its design sets margins=False: the "
-                           "perturbation check is a long Python-stepped run per row)")
+        row.margin_note = "not computed for this task (its design sets margins=False)"
     elif margins and ctrl is not None:
         if session.board is not None:
             row.margin_note = "on the board: no margin (the converters and latency are not linearised)"
         else:
-            _margin_columns(row, p_run, run_ctrl, r_run)
+            _margin_columns(row, p_run, run_ctrl, r_run, session.design.get("margin_scale"))
     return row, (runs[0] if runs else None)
 
 
@@ -583,9 +582,12 @@ def _cost_columns(row: CompareRow, cost: StepCost) -> None:
     row.step_macs, row.step_iterations, row.step_dt = cost.macs, cost.iterations_mean, cost.dt
 
 
-def _margin_columns(row: CompareRow, plant: Plant, controller: Any, reference: Reference) -> None:
-    """Fill the margin columns: the closed-loop Jacobian at the target and its simulation check."""
-    from ..analysis import closed_loop_margin, perturbation_growth
+def _margin_columns(row: CompareRow, plant: Plant, controller: Any, reference: Reference,
+                    scale: Any = None) -> None:
+    """Fill the margin columns: the closed-loop Jacobian at the target and its simulation
+    check over a horizon sized by the margin (``scale``: the states' units of the
+    perturbation, the task's ``design["margin_scale"]``)."""
+    from ..analysis import agrees, check_horizon, closed_loop_margin, perturbation_growth
 
     if not isinstance(reference, Constant):
         row.margin_note = "moving target: no equilibrium to linearise at"
@@ -593,7 +595,10 @@ def _margin_columns(row: CompareRow, plant: Plant, controller: Any, reference: R
     try:
         m = closed_loop_margin(plant, controller, reference)
         row.margin, row.margin_kind = float(m.value), m.kind
-        row.margin_growth = float(perturbation_growth(plant, controller, reference, m))
+        row.margin_horizon = check_horizon(m, h=plant.h)
+        row.margin_growth = float(perturbation_growth(plant, controller, reference, m, duration=row.margin_horizon,
+                                                      scale=scale))
+        row.margin_agrees = agrees(m, row.margin_growth)
     except ConfigError as exc:
         row.margin_note = str(exc)
 

@@ -688,7 +688,7 @@ def _compare_settings(reference_moves: bool, duration: float, window: float) -> 
 
     design = dict(CIRCUIT_DESIGN, nonlinear_prediction=reference_moves, ngrc=_ngrc_design(),
                   state_path=circuit_state_path, oracle_sensor_gain=(1.0, 1.0, 1e3),
-                  margins=False,
+                  margin_scale=(1.0, 1.0, 1e-3),  # V, V, mA: the current is ~1e-3 of the volts
                   etdas=dict(K=[[-1e-3, 0.0]], T=20e-6, R_e=0.0, dt=1e-6, switch_on="immediate"))
     return CompareSettings(
         duration=duration, window=window, success_tol=30e-3, transient=200e-6, span=2000e-6,

@@ -201,6 +201,11 @@ class CompareRow:
     margin_growth : float or None
         The simulation check: ``|x(T) - x_eq| / eps`` from a perturbation of ``eps`` (< 1 where
         the margin says stable, > 1 where it says unstable).
+    margin_horizon : float or None
+        ``T`` of the check, sized by the margin (:func:`toolkit.analysis.check_horizon`).
+    margin_agrees : bool or None
+        :func:`toolkit.analysis.agrees`: the growth is on the margin's side by the check's
+        factor (``None``: not separated within the longest horizon).
     margin_note : str
     note : str
     """
@@ -232,6 +237,8 @@ class CompareRow:
     margin: float | None = None
     margin_kind: str | None = None
     margin_growth: float | None = None
+    margin_horizon: float | None = None
+    margin_agrees: bool | None = None
     margin_note: str = ""
     note: str = ""
 
