@@ -177,3 +177,28 @@ def test_check_horizon_is_sized_by_the_margin():
     assert check_horizon(margin(0.974703), h=1e-7) == pytest.approx(360e-6)
     assert check_horizon(margin(-5.0, "continuous"), h=1e-3) == pytest.approx(1.843, abs=1e-3)
     assert check_horizon(margin(1.0), h=1e-7, max_steps=1000) == pytest.approx(1000 * 1e-7)
+
+
+def test_circuit_nmpc_acts_on_small_errors():
+    """Near the circuit's USS the SQP stalls ("search direction too small": absolute KKT
+    tolerances out of reach in SI units); its iterate is the solution, not a failure, so
+    the input is linear in the error (it used to hold the last input: an open loop)."""
+    from toolkit.analysis import CIRCUIT_DESIGN, build_oracle_nmpc, oracle_plant
+    from toolkit.baselines import lift_reference
+    from toolkit.experiments import circuit_plant, positive_uss
+    from toolkit.references import Constant
+
+    plant = circuit_plant()
+    ref = Constant(positive_uss(plant).y)
+    ctrl = build_oracle_nmpc(plant, ref, CIRCUIT_DESIGN)
+    xr = lift_reference(plant, ref)
+    d = np.array([1.0, 1.0, 1e-3])  # 1 V, 1 V, 1 mA
+    vs = []
+    for eps in (1e-6, 1e-4):
+        state = ctrl.reset()
+        for k in range(2):  # the second solve is warm-started
+            v, state = ctrl.step(state, k * 1e-6, xr.value + eps * d, xr)
+        assert state.failures == 0, eps
+        vs.append(float(v[0]))
+    # measured -1.34e-9 A and -1.34e-7 A: linear to 1e-3
+    assert vs[0] != 0.0 and abs(vs[1] / vs[0] - 100.0) < 0.1, vs

@@ -36,7 +36,7 @@ ROWS = (("desn", {"controller": "desn"}),
         ("ngrc", {"controller": "ngrc"}),
         ("ngrc-delay2", {"controller": "ngrc", "ngrc_delay": 2}),
         ("lqg", {"controller": "lqg"}),
-        ("ekf-nmpc", {"controller": "ekf-nmpc", "realisations": 2}))  # an SQP solve per tick
+        ("ekf-nmpc", {"controller": "ekf-nmpc"}))  # an SQP solve per 1 us tick: ~1 min per realisation
 BOARDS = ("none", "paper")
 #: the short protocol of the table: one realisation per seed, 3 scored periods of 2048 us
 #: after 1024 us of settling

@@ -1,11 +1,13 @@
-"""The margin column and its check by simulation, for the rows of lorenz-uss and lorenz-partial.
+"""The margin column and its check by simulation, for the rows of lorenz-uss and lorenz-partial,
+and (``--task circuit-uss``) for every row of ``desn compare circuit-uss``.
 
 For each controller: the closed-loop Jacobian at the target from CasADi (spectral abscissa
 for the reservoir controllers, spectral radius of the one-sample map for the sampled
-ones) and the growth |x(T) - x_eq| / eps of a perturbation eps = 1e-3 after T = 10 in
-simulation (seed 0).
+ones) and the growth |x(T) - x_eq| / eps of a perturbation eps = 1e-3 after T in
+simulation (seed 0): T = 5 or 10 on Lorenz; on the circuit the horizon the margin sizes
+(toolkit.analysis.check_horizon: the slowest mode moves by 1e4), the state in (V, V, mA).
 
-    PYTHONPATH=$PWD python studies/observers/margins.py
+    PYTHONPATH=$PWD python studies/observers/margins.py [--task circuit-uss]
 """
 
 from __future__ import annotations
@@ -14,6 +16,26 @@ from toolkit.experiments import fit_controller, get_experiment
 from toolkit.analysis import (LORENZ_PARTIAL_DESIGN, build_ekf_linear_mpc, build_ekf_nmpc, build_lqg,
                               closed_loop_margin, lorenz_partial_task, perturbation_growth)
 from toolkit.baselines import LinearMPCController, NMPCController, lqr_controller
+
+
+def circuit(starts=1):
+    """Every row of ``desn compare circuit-uss`` (float): its margin columns."""
+    import time
+
+    from toolkit.compare import compare
+
+    tic = time.perf_counter()
+    res = compare("circuit-uss", n_starts=starts, studies=())
+    print("| row | kind | margin | rate (1/s) | check horizon | growth | agrees |")
+    print("|---|---|---|---|---|---|---|")
+    for r in res.rows:
+        if r.margin is None:
+            print(f"| {r.controller} | – | – | – | – | – | {r.margin_note} |")
+            continue
+        rate = r.margin if r.margin_kind == "continuous" else __import__("math").log(r.margin) / r.step_dt
+        print(f"| {r.controller} | {r.margin_kind} | {r.margin:.6g} | {rate:.4g} | {r.margin_horizon * 1e6:.0f} us | "
+              f"{r.margin_growth:.3g} | {r.margin_agrees} |", flush=True)
+    print(f"({time.perf_counter() - tic:.0f} s, training included)")
 
 
 def main():
@@ -43,4 +65,6 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    import sys
+
+    circuit() if "--task" in sys.argv and "circuit-uss" in sys.argv else main()
