@@ -25,6 +25,23 @@ the 50 us running mean stays below 2 x the pre-event error.
 
 Writes damage.json, damage.md and damage.png. A damage time outside the run is refused in
 one line (exit 2) before anything is trained.
+
+Why the online RLS does not return to 2 x its pre-event error within 2 ms
+(``studies/damage/circuit_rls_why.py``, R_n +20 %, seed 0; output in
+``out/circuit/rls_why.txt``): the trade-off of exponential forgetting on a poorly excited
+regressor (60 reservoir states resting near a fixed point), not the window or the
+exploration. With this study's forgetting 0.998 (500 us memory) the error falls from 15.3
+(first 250 us after the event) to 11.3 mV and stalls there (the mean input reaches 23.6 uA
+of the 33.0 uA the damaged circuit needs at the USS), then drifts up as the RLS covariance
+winds up in the unexcited directions (trace P 697 at the event, 2.3e4 at 3 ms): 13.4 mV at
+3 ms, diverged at 6.0 ms of an 8 ms run. With 0.99 (100 us) P had wound up to 1.2e6 before
+the event and the readout recovers within 250 us (1.3-2.1 mV, 33.3 uA), then diverges at
+2.25 ms (trace 2e11). With 0.9995 (2 ms) it is slow: 18.5 -> 7.3 mV at 3 ms, still falling.
+The exploration amplitude changes nothing (none / p/20 / p/5: 15.3 / 15.3 / 15.1 mV over the
+first 250 us): the measurement noise, not the exploration, is what excites the regressor. A
+constant-trace bound (trace P <= 1e4) stops the divergence (0.998: 12-16 mV to 6 ms) but
+takes away the gain the fast recovery came from (0.99: 24-55 mV). Both layers' readouts move
+(|dW| 8e-4 and 5e-4 at 0.998).
 """
 
 from __future__ import annotations
