@@ -211,8 +211,9 @@ class NMPCController:
             w = np.asarray(sol["x"]).ravel()
             # "search direction too small": the SQP cannot improve its iterate (its KKT
             # tolerances are absolute, out of reach near the target of an SI-scaled problem
-            # such as the circuit's): the iterate is the solution, not a failure
-            ok = (bool(st.get("success", False)) or st.get("return_status") == _STALLED) \
+            # such as the circuit's): a feasible iterate is the solution, not a failure
+            ok = (bool(st.get("success", False)) or (st.get("return_status") == _STALLED
+                                                     and self._feasible(w, np.asarray(sol["g"]).ravel()))) \
                 and bool(np.all(np.isfinite(w)))
         except RuntimeError:  # an evaluation error inside the solver
             ok = False
@@ -228,6 +229,13 @@ class NMPCController:
         return np.array(v, float), new
 
     # -- internals --------------------------------------------------------------------
+    def _feasible(self, w: np.ndarray, g: np.ndarray) -> bool:
+        """A stalled SQP iterate counts as the solution where it is feasible: the bounds
+        hold and the model's equations are met to the solver's tolerance."""
+        slack = self.tol * (1.0 + np.abs(w))
+        return bool(np.all(w >= self._lbx - slack) and np.all(w <= self._ubx + slack)
+                    and np.all(np.abs(g) <= self.tol))
+
     def _clip(self, v: np.ndarray) -> np.ndarray:
         return v if self.v_max is None else np.clip(v, -self.v_max, self.v_max)
 
