@@ -276,7 +276,7 @@ def test_lorenz_partial_lqg_and_ekf_nmpc_hold_the_uss_from_five_starts():
 
 
 @pytest.mark.parametrize("name, controllers", [
-    ("lorenz-uss", ["lqr", "nmpc", "linear-mpc", "desn-layer1", "etdas"]),
+    ("lorenz-uss", ["lqr", "nmpc", "linear-mpc", "desn-layer1", "etdas", "ngrc"]),
     ("lorenz-partial", ["lqg", "ekf-nmpc", "lqr-oracle", "nmpc-oracle", "desn"]),
     ("mg-uss", ["lqr"]),
 ])

@@ -295,9 +295,10 @@ def _shift(blocks: int, m: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     N = blocks * m
     S = np.eye(N, k=m)
     E = np.zeros((N, m))
-    E[N - m:] = np.eye(m)
     P0 = np.zeros((m, N))
-    P0[:, :m] = np.eye(m)
+    if blocks:  # an NG-RC with one tap (k = 1) keeps no line
+        E[N - m:] = np.eye(m)
+        P0[:, :m] = np.eye(m)
     return S, E, P0
 
 
