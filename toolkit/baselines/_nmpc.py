@@ -41,6 +41,9 @@ if TYPE_CHECKING:
 SOLVERS = ("ipopt", "sqp")
 
 
+#: the SQP method's status when its step cannot improve the iterate further
+_STALLED = "Search_Direction_Becomes_Too_Small"
+
 @dataclass(frozen=True)
 class NMPCState:
     """State of an :class:`NMPCController`.
@@ -206,7 +209,12 @@ class NMPCController:
             iters = int(st.get("iter_count", 0))
             secs = float(st.get("t_wall_total", 0.0))
             w = np.asarray(sol["x"]).ravel()
-            ok = bool(st.get("success", False)) and bool(np.all(np.isfinite(w)))
+            # "search direction too small": the SQP cannot improve its iterate (its KKT
+            # tolerances are absolute, out of reach near the target of an SI-scaled problem
+            # such as the circuit's): a feasible iterate is the solution, not a failure
+            ok = (bool(st.get("success", False)) or (st.get("return_status") == _STALLED
+                                                     and self._feasible(w, np.asarray(sol["g"]).ravel()))) \
+                and bool(np.all(np.isfinite(w)))
         except RuntimeError:  # an evaluation error inside the solver
             ok = False
         common: dict[str, Any] = dict(history=hist, solves=state.solves + 1, iterations=state.iterations + iters,
@@ -221,6 +229,13 @@ class NMPCController:
         return np.array(v, float), new
 
     # -- internals --------------------------------------------------------------------
+    def _feasible(self, w: np.ndarray, g: np.ndarray) -> bool:
+        """A stalled SQP iterate counts as the solution where it is feasible: the bounds
+        hold and the model's equations are met to the solver's tolerance."""
+        slack = self.tol * (1.0 + np.abs(w))
+        return bool(np.all(w >= self._lbx - slack) and np.all(w <= self._ubx + slack)
+                    and np.all(np.abs(g) <= self.tol))
+
     def _clip(self, v: np.ndarray) -> np.ndarray:
         return v if self.v_max is None else np.clip(v, -self.v_max, self.v_max)
 
