@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from toolkit._errors import check
-from toolkit.hardware._export import _C_IDENTIFIER, _c_initialiser, _c_type, _dsp18, _hex_words
+from toolkit.hardware._cwords import C_IDENTIFIER, c_initialiser, c_type, dsp18, hex_words
 from toolkit.hardware._fixed import QFormat
 from toolkit.hardware._fixed_ngrc import FixedPointNGRC
 
@@ -52,7 +52,7 @@ def export_ngrc(fx: FixedPointNGRC, directory: str | os.PathLike[str], *, prefix
         ``{"header": Path, "manifest": Path, name: {"hex": Path, "mem": Path}}``.
     """
     check(isinstance(fx, FixedPointNGRC), f"expected a FixedPointNGRC, got {type(fx).__name__}")
-    check(isinstance(prefix, str) and _C_IDENTIFIER.match(prefix) is not None,
+    check(isinstance(prefix, str) and C_IDENTIFIER.match(prefix) is not None,
           f"prefix = {prefix!r} is not a C identifier")
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
@@ -69,10 +69,10 @@ def export_ngrc(fx: FixedPointNGRC, directory: str | os.PathLike[str], *, prefix
     written: dict[str, Any] = {}
     manifest: dict[str, Any] = {"order": "row-major", "arrays": {}}
     for name, arr, fmt in _arrays(fx):
-        ctype, bits = _c_type(fmt.word_bits)
+        ctype, bits = c_type(fmt.word_bits)
         dims = "".join(f"[{n}]" for n in arr.shape)
-        lines.append(f"static const {ctype} {prefix}_{name}{dims} = {_c_initialiser(arr, bits)};")
-        words = _hex_words(arr, fmt.word_bits)
+        lines.append(f"static const {ctype} {prefix}_{name}{dims} = {c_initialiser(arr, bits)};")
+        words = hex_words(arr, fmt.word_bits)
         hex_path, mem_path = directory / f"{name}.hex", directory / f"{name}.mem"
         hex_path.write_text("\n".join(words) + "\n")
         mem_path.write_text("\n".join([f"// {name}: shape {tuple(arr.shape)}, {fmt}, row-major",
@@ -116,7 +116,7 @@ def ngrc_resource_estimate(fx: FixedPointNGRC) -> dict:
     return {
         "products_per_evaluation": products,
         "mac_per_evaluation": pr["law"],
-        "dsp18_parallel": (pr["scale"] + pr["law"]) * _dsp18(ww, ws) + pr["monomials"] * _dsp18(ws, ws),
+        "dsp18_parallel": (pr["scale"] + pr["law"]) * dsp18(ww, ws) + pr["monomials"] * dsp18(ws, ws),
         "cycles_one_mac": products,
         "weight_bits": int(weight_bits),
         "tap_register_bits": (fx.history + 1) * fx.n_outputs * ws,
