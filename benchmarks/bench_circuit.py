@@ -6,17 +6,20 @@ alongside (with ``--baseline REV``, the same measurements of the toolkit at git 
 ``REV``, in a subprocess of this run, first).
 
 One clock tick of the board (1 MHz) is one ADC sample, one controller evaluation in
-fixed point, the DAC, the latency ring and ten RK4 steps of the double-scroll circuit at
-h = 0.1 us. Measured, each over ``--seconds`` of circuit time unless said otherwise,
+fixed point, the DAC, the latency ring and the board's RK4 steps of the double-scroll
+circuit (``Board.plant_substeps``: two of 0.5 us; the circuit's own step, ten of 0.1 us,
+is measured alongside as the reference, ``--substeps`` sets another). Measured, each over ``--seconds`` of circuit time unless said otherwise,
 CPU time of this process (the kernel is one thread, so CPU time is its time on one
 core even when the machine is shared), the least of ``--reps`` runs for the compiled
 loops:
 
 - the compiled loop (``HardwareModel.run`` of a ``FixedPointController``) controlling
   the circuit with the two trained 30-node layers of ``circuit-fpga``, records every tick;
+- the same loop with ten RK4 steps of 0.1 us per tick (the circuit's own step, the
+  board's step before ``plant_substeps``);
 - the same loop with the reservoirs switched off (the circuit, converters and records);
-- the circuit alone: the kernel's ``plant_steps`` (ten RK4 steps per tick) in a compiled
-  loop, the floor of any controller's tick;
+- the circuit alone: the kernel's ``plant_steps`` (the board's RK4 steps per tick) in a
+  compiled loop, the floor of any controller's tick;
 - the Python path of the dESN loop (``FixedPointESN`` stepped through
   ``toolkit.sim.simulate``), over 2 ms;
 - the floating-point twin (``circuit-switch``: toolkit.rc's compiled kernel, reservoirs
@@ -82,8 +85,8 @@ def best_of(fn, reps):
     return min(runs, key=lambda r: r[2])
 
 
-def _plant_alone(plant, T, reps):
-    """``(wall, cpu)`` of the kernel's ten RK4 steps per tick over ``T`` circuit seconds."""
+def _plant_alone(plant, T, reps, nsub):
+    """``(wall, cpu)`` of the kernel's ``nsub`` RK4 steps per tick over ``T`` circuit seconds."""
     import numba
 
     from toolkit.hardware import emulator_kernel as kernel_for, kernel_parameters
@@ -97,15 +100,15 @@ def _plant_alone(plant, T, reps):
         for _ in range(n):
             steps(x, cur, p, nsub, h, k1, k2, k3, k4, xs)
 
-    nsub = int(round(1e-6 / plant.h))
+    h = 1e-6 / nsub
     args = (np.array([0.3, 0.05, 1e-4]), np.array([1e-5]), kernel_parameters(plant))
-    loop(args[0].copy(), args[1], args[2], 10, nsub, plant.h)
+    loop(args[0].copy(), args[1], args[2], 10, nsub, h)
     n = int(round(T / 1e-6))
-    _, w, c = best_of(lambda: loop(args[0].copy(), args[1], args[2], n, nsub, plant.h), reps)
+    _, w, c = best_of(lambda: loop(args[0].copy(), args[1], args[2], n, nsub, h), reps)
     return w, c
 
 
-def measure(T: float, ngrc_train: float, reps: int = 3) -> dict:
+def measure(T: float, ngrc_train: float, reps: int = 3, substeps: int | None = None) -> dict:
     """The rows of the table: ``name -> (circuit seconds, wall s, cpu s)``."""
     from toolkit.hardware import FixedPointNGRC, HardwareModel
     from toolkit.rc import CIRCUIT_NGRC, fit_ngrc
@@ -114,9 +117,13 @@ def measure(T: float, ngrc_train: float, reps: int = 3) -> dict:
     s = circuit.circuit_settings(config)
     real = circuit.run_realisation(config, s, 0, np.random.SeedSequence(0))
     ctrl = real.design
-    hw, *_ = circuit.board_of(s).build()
-    hw, *_ = circuit.board_of(s).build(noise_rms=circuit.noise_sigma(s["noise_floor"], hw.adc))
+    board = circuit.board_of(s)
+    if substeps is not None:
+        board = board.replace(plant_substeps=substeps)
+    hw, *_ = board.build()
+    hw, *_ = board.build(noise_rms=circuit.noise_sigma(s["noise_floor"], hw.adc))
     hw = hw.with_controller(ctrl)
+    nsub = hw.plant_step(circuit.circuit_plant())[0] if hasattr(hw, "plant_step") else 10
     plant = circuit.circuit_plant()
     ref = circuit.switching_reference(plant)
     state = real.phases[-1].final_state
@@ -125,9 +132,14 @@ def measure(T: float, ngrc_train: float, reps: int = 3) -> dict:
     tr, w, c = best_of(lambda: hw.run(plant, ref, duration=T, state=state), reps)
     assert tr.status == "ok"
     rows["dESN 2 x 30, compiled loop"] = (T, w, c)
+    if nsub != 10:
+        fine = hw.replace(plant_substeps=10)
+        fine.run(plant, ref, duration=1e-4, state=state)
+        _, w, c = best_of(lambda: fine.run(plant, ref, duration=T, state=state), reps)
+        rows["dESN 2 x 30, compiled loop, 10 RK4 steps of 0.1 us"] = (T, w, c)
     _, w, c = best_of(lambda: hw.run(plant, ref, duration=T, state=state, modes=[2, 2]), reps)
     rows["reservoirs off (circuit, converters, records)"] = (T, w, c)
-    rows["circuit alone: plant_steps in a compiled loop"] = (T, *_plant_alone(plant, T, reps))
+    rows["circuit alone: plant_steps in a compiled loop"] = (T, *_plant_alone(plant, T, reps, nsub))
     Tp = 2e-3
     py = hw.with_controller(_Shim(ctrl))
     _, w, c = timed(lambda: py.run(plant, ref, duration=Tp, x0=tr.final_state.x, seed=0))
@@ -140,7 +152,8 @@ def measure(T: float, ngrc_train: float, reps: int = 3) -> dict:
     rows["float twin (circuit-switch kernel, h = 0.1 us)"] = (Tp, w, c)
     ngrc = fit_ngrc(p_noisy, ref, {**CIRCUIT_NGRC, "T_train": ngrc_train}, seed=0)
     fx = FixedPointNGRC.from_controller(ngrc)
-    hw_ngrc = HardwareModel(fx, solve_time=1e-6)
+    hw_ngrc = (board.hardware_model(fx).replace(solve_time=1e-6) if hasattr(hw, "plant_step")
+               else HardwareModel(fx, solve_time=1e-6))
     hw_ngrc.run(p_noisy, ref, duration=1e-5, seed=0)
     Tn = T if _compiled_ngrc(hw_ngrc, p_noisy) else Tp  # a tree without the compiled NG-RC: 2 ms
     _, w, c = best_of(lambda: hw_ngrc.run(p_noisy, ref, duration=Tn, seed=0), reps if Tn == T else 1)
@@ -187,6 +200,8 @@ def main(argv=None) -> int:
     ap.add_argument("--ngrc-train", type=float, default=2048e-6, help="NG-RC training length in s")
     ap.add_argument("--baseline", metavar="REV", help="also measure git revision REV (first)")
     ap.add_argument("--json", metavar="PATH", help="write the figures to PATH")
+    ap.add_argument("--substeps", type=int, default=None, metavar="N",
+                    help="RK4 steps of the circuit per tick (default: the board's plant_substeps)")
     ap.add_argument("--quiet", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     load0 = os.getloadavg()
@@ -194,7 +209,10 @@ def main(argv=None) -> int:
           f"Python {platform.python_version()}, load {load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f}",
           flush=True)
     base = _baseline(args.baseline, args) if args.baseline else None
-    rows = measure(args.seconds, args.ngrc_train, args.reps)
+    if args.substeps is not None and args.substeps < 1:
+        print(f"bench_circuit: --substeps {args.substeps}: must be a positive integer")
+        return 2
+    rows = measure(args.seconds, args.ngrc_train, args.reps, args.substeps)
     if not args.quiet:
         print(f"{'loop':50s} {'circuit s':>9s} {'wall s':>8s} {'cpu s':>8s} {'RTF cpu':>8s} "
               f"{'us cpu/tick':>11s}" + (f" {'baseline RTF':>12s} {'speed-up':>8s}" if base else ""))
@@ -219,6 +237,9 @@ def main(argv=None) -> int:
         print(f"compiled / Python path: dESN {rtf_desn / get('dESN, Python path (FixedPointESN via simulate)'):.0f}x, "
               f"NG-RC {rtf_ngrc / get('NG-RC, Python path (FixedPointNGRC via step)'):.0f}x; "
               f"dESN loop / float twin: {rtf_desn / get('float twin (circuit-switch kernel, h = 0.1 us)'):.2f}x")
+    fine_name = "dESN 2 x 30, compiled loop, 10 RK4 steps of 0.1 us"
+    if not args.quiet and fine_name in rows:
+        print(f"dESN loop, the board's step / the circuit's 0.1 us step: {rtf_desn / get(fine_name):.2f}x")
     if not args.no_preset:
         r, w, c = timed(lambda: run(get_experiment("circuit-fpga"), seed=0, figures=False))
         e = r["emulation"]

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from toolkit import ConfigError, Constant, Piecewise
-from toolkit.hardware import (ADC, DAC, EmulatorState, FixedPointController, FixedPointESN,
+from toolkit.hardware import (ADC, DAC, Board, EmulatorState, FixedPointController, FixedPointESN,
                               HardwareDeepESN, HardwareModel, HardwareState, QFormat,
                               TanhLUT, VoltageToCurrent, weight_format)
 from toolkit.plants import DoubleScroll
@@ -93,6 +93,26 @@ def test_compiled_loop_equals_python_reference_tick_by_tick(plant, reference, fm
     for ua, ub in zip(a.final_state.u, inner.u):
         np.testing.assert_array_equal(ua, ub)        # the same state words
     assert a.final_state.overflows == inner.overflows
+
+
+@pytest.mark.parametrize("rounding", ["nearest", "floor", "zero"])
+def test_saturating_rows_count_the_same_overflows_as_the_python_tick(plant, reference, rounding):
+    # Q1.6 states with inputs scaled by 5: pre-activations and Euler steps saturate, so
+    # the compiled rows' branch-free path (rounding, saturation, table address, Euler)
+    # is checked word for word, overflow for overflow, against FixedPointESN's tick
+    fmt = QFormat(8, 6, rounding=rounding)
+    layers = [{**lay, "W_in": 5 * lay["W_in"]} for lay in _layers(scale=1e-4)]
+    ctrl = FixedPointController.from_layers(layers, delta=8e-6, state_fmt=fmt,
+                                            lut=TanhLUT(6, 4.0, fmt=fmt), out_fmt=QFormat.fitting(4e-3, 32))
+    hw = HardwareModel(ctrl)
+    x0 = np.array([0.3, 0.05, 1e-4])
+    a = hw.run(plant, reference, duration=100e-6, x0=x0, seed=0)
+    b = hw.with_controller(Shim(ctrl)).run(plant, reference, duration=100e-6, x0=x0, seed=0)
+    np.testing.assert_array_equal(a.v, b.v)
+    inner = b.final_state.controller_state[1].inner
+    for ua, ub in zip(a.final_state.u, inner.u):
+        np.testing.assert_array_equal(ua, ub)
+    assert a.final_state.overflows == inner.overflows > 0
 
 
 def test_narrow_format_counts_overflows(plant, reference):
@@ -233,6 +253,28 @@ def test_bad_hardware_is_one_clear_line():
     one_line_error(lambda: QFormat(32, 40), "frac_bits = 40")
     one_line_error(lambda: TanhLUT(0), "address_bits = 0")
     one_line_error(lambda: HardwareModel(None).run(None, None, duration=1e-6), "no controller")
+    one_line_error(lambda: HardwareModel(ctrl, plant_substeps=0), "plant_substeps = 0", "1..")
+    one_line_error(lambda: HardwareModel(ctrl, plant_substeps=2.5), "plant_substeps = 2.5")
+    one_line_error(lambda: Board(plant_substeps=-3).build(), "plant_substeps = -3")
+
+
+def test_plant_substeps_set_the_step_of_the_analogue_world(plant, reference):
+    ctrl = FixedPointController.from_layers(_layers(scale=1e-4), delta=8e-6)
+    x0 = np.array([0.3, 0.05, 1e-4])
+    own = HardwareModel(ctrl)  # None: the circuit's own 0.1 us, ten steps per tick
+    assert own.plant_step(plant) == (10, plant.h)
+    ten = HardwareModel(ctrl, plant_substeps=10)
+    a, b = (hw.run(plant, reference, duration=100e-6, x0=x0, seed=0) for hw in (own, ten))
+    np.testing.assert_array_equal(a.x, b.x)  # the same step: the same run, bit for bit
+    two = HardwareModel(ctrl, plant_substeps=2)
+    assert two.plant_step(plant) == (2, 0.5e-6)
+    c = two.run(plant, reference, duration=100e-6, x0=x0, seed=0)
+    py = two.with_controller(Shim(ctrl)).run(plant, reference, duration=100e-6, x0=x0, seed=0)
+    np.testing.assert_array_equal(c.v, py.v)  # the Python path takes the same step
+    np.testing.assert_allclose(c.x, py.x, rtol=0, atol=1e-12)
+    # 0.5 us steps against 0.1 us over 100 ticks: far below the 12-bit ADC's LSB (0.98 mV)
+    assert np.max(np.abs(c.x[:, :2] - a.x[:, :2])) < 1e-3 * ADC(12, (-2.0, 2.0), 1e6).lsb
+    assert Board().hardware_model(ctrl).plant_substeps == Board().plant_substeps == 2
 
 
 def test_run_rejects_bad_durations_and_modes(plant, reference):

@@ -1,7 +1,8 @@
 """Regenerate ``reference_results.json``: the numbers of every preset, seeds 0-7.
 
 Run only when a change is *meant* to change results (e.g. a new tanh in the kernel), and
-say so in the commit: ``python tests/data/make_reference_results.py``. The test
+say so in the commit: ``python tests/data/make_reference_results.py [NAME ...]`` (only the
+named experiments' entries are rerun; the others are kept as stored). The test
 ``tests/test_presets.py::test_results_equal_the_stored_values`` compares every run with it.
 """
 
@@ -33,10 +34,19 @@ def key(name: str, overrides: dict, seed: int) -> str:
 
 
 if __name__ == "__main__":
-    out = {}
+    import sys
+
+    only = set(sys.argv[1:])
+    known = {name for name, _, _ in RUNS}
+    if only - known:
+        raise SystemExit(f"unknown experiment(s) {sorted(only - known)}; stored: {sorted(known)}")
+    path = Path(__file__).with_name("reference_results.json")
+    out = json.loads(path.read_text()) if only else {}
     for name, overrides, seeds in RUNS:
+        if only and name not in only:
+            continue
         for s in seeds:
             out[key(name, overrides, s)] = numbers(run(get_experiment(name), seed=s, overrides=overrides,
                                                        figures=False))
             print(key(name, overrides, s), flush=True)
-    Path(__file__).with_name("reference_results.json").write_text(json.dumps(out, indent=1) + "\n")
+    path.write_text(json.dumps(out, indent=1) + "\n")

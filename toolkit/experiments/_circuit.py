@@ -7,7 +7,8 @@
 ``circuit-fpga``
     The paper's board, emulated: 12-bit ADCs at 1 MHz with input-referred noise, the
     32-bit fixed-point reservoirs (forward Euler at the 1 MHz clock, 10-bit tanh table),
-    a 16-bit DAC, a V-to-I stage and the loop latency (:mod:`toolkit.hardware`). By
+    a 16-bit DAC, a V-to-I stage and the loop latency (:mod:`toolkit.hardware`); the
+    circuit integrated by the board's ``plant_substeps`` RK4 steps per tick. By
     default the layers are trained in that loop, as on the board (``train=hardware``);
     ``train=float`` trains them in the float protocol and runs the fixed-point twin.
 
@@ -126,13 +127,17 @@ CIRCUIT_PARAMETERS: tuple[Param, ...] = (
     Param("out_range", float, "range the readout format must hold, in A (a QFormat has at most "
                               "word_bits fraction bits, so at 32 bits it is Q-1.32: +-0.5 A, LSB 2.3e-10 A)",
           _POS, False, _BOARD.out_range),
+    Param("plant_substeps", int, "RK4 steps of the circuit per clock tick on the emulated board "
+                                 "(0.5 us at 1 MHz; 10 gives the circuit's own 0.1 us step)",
+          Interval(1, 10_000), False, _BOARD.plant_substeps),
     Param("mismatch", str, "component values of the real circuit, e.g. 'R_n=3300,I_r=7e-9'; the "
                            "reference stays at the nominal circuit's USSs (default: none)", None, False, ""),
 )
 #: the defaults of :data:`CIRCUIT_PARAMETERS`
 CIRCUIT_DEFAULTS = {p.name: p.default for p in CIRCUIT_PARAMETERS}
 _BOARD_FIELDS = ("word_bits", "frac_bits", "lut_bits", "lut_range", "adc_bits", "adc_range",
-                 "dac_bits", "dac_range", "v2i_gain", "sample_rate", "clock", "latency", "out_range")
+                 "dac_bits", "dac_range", "v2i_gain", "sample_rate", "clock", "latency", "out_range",
+                 "plant_substeps")
 RMSE_DEFINITION = ("sqrt(mean over one period of |y - r|^2), |.| Euclidean over (V1, V2), "
                    "y as measured (ADC readings on the board)")
 #: R_n at which the nonzero USSs are stable (the paper's way to measure the noise floor)

@@ -2,7 +2,8 @@
 
 :data:`PAPER_BOARD` is the paper's (Sec. VIII): 12-bit ADCs at 1 MHz on +-2 V, 32-bit
 fixed point (Q7.24 states), a 10-bit tanh table on +-4, a 16-bit DAC on +-1 V, a
-1 mA/V V-to-I stage and one extra tick of loop latency.
+1 mA/V V-to-I stage and one extra tick of loop latency; the emulator integrates the
+analogue plant with two RK4 steps per tick.
 """
 
 from __future__ import annotations
@@ -52,6 +53,14 @@ class Board:
         Extra loop latency in clock ticks.
     out_range : float, default 8e-3
         Range the readout format must hold (A).
+    plant_substeps : int or None, default 2
+        RK4 steps of the analogue plant per clock tick in the emulated loop (the DAC's
+        current held over the tick); ``None``: the plant's own step ``h``. The board's
+        noise enters at the ADC, so this step is purely numerical. Two steps of 0.5 us
+        at the 1 MHz clock: on the double-scroll circuit under the paper's control, the
+        largest one-tick error against 500 steps is 9e-6 mV, 1e-5 of an ADC LSB, and
+        the stiffest decay rate times the step is 0.62 (RK4's limit: 2.785); see
+        ``benchmarks/bench_circuit_step.py``.
     """
 
     word_bits: int = 32
@@ -67,6 +76,7 @@ class Board:
     clock: float = 1e6
     latency: int = 1
     out_range: float = 8e-3
+    plant_substeps: int | None = 2
 
     def replace(self, **changes: Any) -> "Board":
         """A copy with fields changed (names as the ``--set`` names).
@@ -134,7 +144,7 @@ class Board:
 
         return HardwareModel(controller, adc=self.adc(noise_rms), dac=self.dac(),
                              latency=Latency(self.latency), clock=self.clock,
-                             v2i=VoltageToCurrent(self.v2i_gain))
+                             v2i=VoltageToCurrent(self.v2i_gain), plant_substeps=self.plant_substeps)
 
     def build(self, *, noise_rms: float = 0.0) -> tuple[HardwareModel, QFormat, TanhLUT, QFormat]:
         """``(HardwareModel template, state_fmt, lut, out_fmt)``, every field validated.

@@ -357,7 +357,7 @@ def emulate(hw: HardwareModel, plant: Plant, reference: Reference | ArrayLike | 
         check(len(modes) == L and all(md in (0, 1, 2) for md in modes),
               f"modes = {modes!r}: give one of 0 (control), 1 (training), 2 (off) per layer ({L})")
         check(sum(md == 1 for md in modes) <= 1, f"modes = {modes!r}: at most one training layer")
-    nsub = steps_of(hw.period, plant.h, "clock period")
+    nsub, h_step = hw.plant_step(plant)
     n_total = ticks_of(duration, hw.period, "duration")
     ref = as_reference(reference, plant.n_outputs)
     m, l = plant.n_outputs, plant.n_inputs
@@ -455,7 +455,7 @@ def emulate(hw: HardwareModel, plant: Plant, reference: Reference | ArrayLike | 
             np.multiply(noise, sigma, out=noise)
         tic = time.perf_counter()
         code, done, yd_pos, ring_pos, nrec, over, clip = mod.run_ticks(
-            x, p, n, nsub, plant.h, plant.bound, tick0 + k,
+            x, p, n, nsub, h_step, plant.bound, tick0 + k,
             noise, hw.adc_decimation, adc_lo, adc_lsb, float(hw.adc.max_code), y_code,
             float(2.0 ** fs), yd, yd_pos,
             u, mode_arr, pk.row_layer, pk.A, pk.lay_off, pk.a_vec, pk.offsets[-1], 2 * m,

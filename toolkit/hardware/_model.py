@@ -50,6 +50,9 @@ if TYPE_CHECKING:
     from toolkit.references import Reference
     from toolkit.sim import LoopState, Trajectory
 
+#: the most RK4 steps per clock tick a loop may take (``plant_substeps``)
+MAX_SUBSTEPS = 10_000
+
 
 def _is_real(value: object) -> bool:
     return (isinstance(value, (int, float, np.integer, np.floating))
@@ -293,6 +296,9 @@ class HardwareModel:
         delay), ``"measured"`` (the wall-clock time of each ``step``, e.g. an NMPC
         solve, rounded up to whole ticks; no new solve starts while one is running)
         or a fixed number of seconds.
+    plant_substeps : int or None, default None
+        RK4 steps of the plant per clock tick (input held); ``None``: the plant's own
+        step ``h``, which must then divide the clock period.
 
     Raises
     ------
@@ -313,6 +319,7 @@ class HardwareModel:
     v2i: VoltageToCurrent = field(default_factory=lambda: VoltageToCurrent(1e-3))
     solve_time: Any = None
     sensor_gain: Any = 1.0
+    plant_substeps: int | None = None
 
     def __post_init__(self) -> None:
         check(_is_real(self.clock) and self.clock > 0,
@@ -330,6 +337,10 @@ class HardwareModel:
         st = self.solve_time
         check(st is None or st == "measured" or (_is_real(st) and st >= 0),
               f"solve_time = {st!r}: use None, 'measured' or a time >= 0 s")
+        ns = self.plant_substeps
+        check(ns is None or (isinstance(ns, (int, np.integer)) and not isinstance(ns, bool)
+                             and 1 <= ns <= MAX_SUBSTEPS),
+              f"plant_substeps = {ns!r}: use None (the plant's own step) or an integer 1..{MAX_SUBSTEPS}")
         g = np.atleast_1d(np.asarray(self.sensor_gain, dtype=float))
         check(g.ndim == 1 and np.all(np.isfinite(g)) and np.all(g > 0),
               f"sensor_gain = {self.sensor_gain!r} must be finite, positive volts per unit")
@@ -405,6 +416,26 @@ class HardwareModel:
         HardwareModel
         """
         return replace(self, **changes)
+
+    def plant_step(self, plant: Plant) -> tuple[int, float]:
+        """``(steps per tick, step in s)`` with which the loop integrates ``plant``.
+
+        Parameters
+        ----------
+        plant : Plant
+
+        Returns
+        -------
+        tuple of (int, float)
+            ``plant_substeps`` and ``period / plant_substeps``, or, when it is ``None``,
+            ``period / plant.h`` and ``plant.h`` (a :class:`ConfigError` when ``h``
+            does not divide the period).
+        """
+        from toolkit.sim import steps_of
+
+        if self.plant_substeps is None:
+            return steps_of(self.period, plant.h, "clock period"), float(plant.h)
+        return int(self.plant_substeps), self.period / int(self.plant_substeps)
 
     def gains(self) -> np.ndarray:
         """The sensor gains, shape ``(n_outputs,)``."""
@@ -547,8 +578,9 @@ class HardwareModel:
         Parameters
         ----------
         plant : Plant
-            The analogue world; its step ``h`` must divide the clock period (RK4 steps
-            per tick, input held). Its ``measurement_noise`` adds to the ADC noise.
+            The analogue world, integrated by RK4 with the input held over each tick
+            (``plant_substeps`` steps per tick, or its own step ``h``). Its
+            ``measurement_noise`` adds to the ADC noise.
         reference : Reference or callable
             ``r(t)``.
         duration : float
@@ -628,9 +660,11 @@ class _Recorder:
 def _run_python(hw: HardwareModel, plant: Plant, reference: Any, *, duration: float, state: Any,
                 x0: ArrayLike | None, seed: int | np.random.SeedSequence | None, record_every: int,
                 label: str) -> Trajectory:
-    from toolkit.sim import simulate, steps_of
+    from toolkit.sim import simulate
 
-    nsub = steps_of(hw.period, plant.h, "clock period")
+    nsub, h = hw.plant_step(plant)
+    if h != plant.h:
+        plant = plant.replace(h=h)
     ticks_of(duration, hw.period, "duration")
     if state is None:
         from toolkit.sim import initial_state

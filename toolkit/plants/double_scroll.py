@@ -88,7 +88,9 @@ class DoubleScroll(Plant):
         See :class:`~toolkit.plants.Plant` (measurement noise per observed output, volts).
     h : float, default 1e-7
         Integration step of the analogue world (0.1 µs: ten RK4 steps per 1 MHz clock
-        tick, about 240 per orbit of ~24 µs).
+        tick, about 240 per orbit of ~24 µs; the measurement noise is drawn per step).
+        The emulated board integrates the circuit with its own step instead
+        (:attr:`toolkit.hardware.Board.plant_substeps`, the noise at its ADCs).
     """
 
     time_unit = "s"
