@@ -5,7 +5,7 @@ from math import comb
 import numpy as np
 import pytest
 
-from toolkit._errors import ConfigError
+from toolkit import ConfigError, ExplorationDivergedError
 from toolkit.hardware import (FixedPointNGRC, HardwareModel, export_ngrc, ngrc_resource_estimate,
                               read_hex)
 from toolkit.plants import Lorenz63, MackeyGlass
@@ -218,3 +218,12 @@ def test_runs_inside_the_hardware_model():
     assert np.abs(traj.v).max() <= CIRCUIT_NGRC["u_max"] * (1 + 1e-9)
     err = np.linalg.norm(traj.y - traj.r, axis=1)
     assert err[-100:].mean() < 0.02  # 12-bit ADC over +-2 V and two ticks of delay: ~7 mV measured
+
+
+def test_an_exploration_that_diverges_is_a_typed_one_line_error(lorenz):
+    # the remedy is a gentler exploration: a ConfigError (one line, exit 2) of its own type,
+    # which the benchmark's auto designs catch to retry at p / 2
+    plant, ref = lorenz
+    with pytest.raises(ExplorationDivergedError, match=r"exploration run diverged at t = .*: lower p = 1000000.0") as exc:
+        fit_ngrc(plant, ref, dict(LORENZ_NGRC, T_train=5.0, p=1e6), seed=0)
+    assert isinstance(exc.value, ConfigError) and "\n" not in str(exc.value) and exc.value.time > 0

@@ -11,7 +11,7 @@ Rooms, each depending only on those before it:
   experiments, sweeps and comparison reports behind the ``desn`` command.
 """
 
-from ._errors import ConfigError, DivergenceError
+from ._errors import ConfigError, DivergenceError, ExplorationDivergedError
 from .metrics import control_effort, control_error, control_rmse, settling_time
 from .protocol import Controller
 from .references import Constant, Ellipse, FunctionReference, Piecewise, Reference
@@ -20,7 +20,7 @@ from .sim import LoopState, Trajectory, simulate
 __version__ = "0.1.0"
 
 __all__ = [
-    "ConfigError", "DivergenceError", "Controller", "Reference", "Constant", "Ellipse",
+    "ConfigError", "DivergenceError", "ExplorationDivergedError", "Controller", "Reference", "Constant", "Ellipse",
     "Piecewise", "FunctionReference", "simulate", "Trajectory", "LoopState", "control_error",
     "control_rmse", "control_effort", "settling_time", "__version__",
 ]

@@ -10,7 +10,7 @@ import time
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Callable, Mapping, cast
 
-from .._errors import ConfigError
+from .._errors import ConfigError, ExplorationDivergedError
 from .._params import suggest
 from ..baselines import (DelayedFeedbackController, LinearMPCController, NMPCController, Saturated,
                          lqr_controller)
@@ -265,10 +265,8 @@ def _auto_ngrc(ctx: BuildContext, x0: Any) -> tuple[Any, Any]:
         ctrl = NGRCController(**{**ctx.design["ngrc"], "p": p}, seed=_fresh(ctx.seed))
         try:
             ctrl.fit(ctx.plant, ctx.reference, x0=x0, record_every=10)
-        except ConfigError as exc:
-            if "exploration run diverged" in str(exc):
-                raise _ExplorationDiverged(str(exc)) from None
-            raise
+        except ExplorationDivergedError as exc:
+            raise _ExplorationDiverged(str(exc)) from None
         return ctrl
 
     ctrl = _halving_p(fit, ctx.design["ngrc"]["p"])

@@ -52,7 +52,7 @@ from typing import TYPE_CHECKING, Any, Callable, Sequence, cast
 
 import numpy as np
 
-from .._errors import check
+from .._errors import ExplorationDivergedError, check
 from .._threads import single_blas_thread
 from ..sim import LoopState, Trajectory, initial_state, simulate, steps_of
 from ._base import BaseEstimator
@@ -464,7 +464,9 @@ class NGRCController(BaseEstimator):
         traj = cast(Trajectory, simulate(plant, cast("Controller", explorer), np.zeros(m),
                                          duration=self.T_train + self.dt, state=state,
                                          record_every=n_hold * int(record_every), label="train"))
-        check(not traj.diverged, f"the exploration run diverged at t = {traj.t_diverged}: lower p = {self.p!r}")
+        if traj.diverged:
+            raise ExplorationDivergedError(f"the exploration run diverged at t = {traj.t_diverged}: lower "
+                                           f"p = {self.p!r}", cast(float, traj.t_diverged))
         Y, V = np.asarray(explorer.y), np.asarray(explorer.v)
         n0, n1 = int(round(self.T_init / self.dt)), int(round(self.T_train / self.dt))
         folds = 5 if self.cv_betas is not None else 1
