@@ -23,7 +23,8 @@ from toolkit.hardware._fpga_esn import FixedPointESN, FixedPointState
 from toolkit.hardware._latency import Latency, LatencyState
 from toolkit.hardware._lut import TanhLUT
 from toolkit.hardware._model import FixedPointController, HardwareModel, HardwareState, ticks_of
-from toolkit.hardware._emulate import EmulatorState, initial_emulator_state, kernel_for as emulator_kernel, kernel_parameters
+from toolkit.hardware._emulate import (EmulatorState, compiled_ngrc, initial_emulator_state,
+                                       kernel_for as emulator_kernel, kernel_parameters)
 from toolkit.hardware._layered import HardwareDeepESN, HardwareLoop, weight_format
 from toolkit.hardware._cli import add_parser, design_from_controller
 from toolkit.hardware._fixed_ngrc import FixedPointNGRC, FixedPointNGRCState
@@ -36,6 +37,7 @@ __all__ = [
     "DAC",
     "DACState",
     "EmulatorState",
+    "compiled_ngrc",
     "emulator_kernel",
     "kernel_parameters",
     "FixedPointController",

@@ -18,7 +18,6 @@ controller with a fixed ``solve_time`` (tested against that Python path).
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -246,8 +245,7 @@ def compiled_ngrc(hw: HardwareModel) -> bool:
 
 def _solve_ticks(hw: HardwareModel) -> int:
     """The ticks a command waits for its solve (``HardwareModel.step``'s ``extra``)."""
-    secs = 0.0 if hw.solve_time is None else float(hw.solve_time)
-    return int(math.ceil(secs * hw.clock - 1e-9)) if secs > 0 else 0
+    return hw.solve_ticks
 
 
 def _ngrc_regs(ng: FixedPointNGRC, l: int) -> tuple[np.ndarray, np.ndarray]:
@@ -327,7 +325,7 @@ def emulate(hw: HardwareModel, plant: Plant, reference: Reference | ArrayLike | 
             tap: Any = None, label: str = "") -> Trajectory:
     """The compiled closed loop of :meth:`HardwareModel.run` (see there)."""
     from toolkit.references import as_reference
-    from toolkit.sim import Trajectory, steps_of
+    from toolkit.sim import Trajectory
 
     ctrl = hw.controller
     is_ngrc = isinstance(ctrl, FixedPointNGRC)

@@ -191,6 +191,13 @@ class FixedPointNGRC:
         return self.G.shape[0]
 
     @property
+    def prefixes(self) -> tuple:
+        """How each monomial is formed: ``(prefix, j)`` per monomial (degree order), the
+        product of its prefix (``prefix >= 0``: that monomial; ``< 0``: the linear
+        feature ``-1 - prefix``) and the linear feature ``j``."""
+        return self._prefix
+
+    @property
     def history(self) -> int:
         return (self.k - 1) * self.s
 

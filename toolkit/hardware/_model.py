@@ -390,6 +390,19 @@ class HardwareModel:
         """Clock ticks per step of the wrapped controller."""
         return ticks_of(float(self.controller.dt), self.period, "controller dt")
 
+    @property
+    def solve_ticks(self) -> int:
+        """Whole clock ticks a command waits for a fixed ``solve_time`` (0 for ``None``).
+
+        Raises
+        ------
+        ConfigError
+            For ``solve_time="measured"``, whose delay is known only per step.
+        """
+        check(self.solve_time != "measured", "solve_ticks: a measured solve_time has no fixed delay")
+        secs = 0.0 if self.solve_time is None else float(self.solve_time)
+        return int(math.ceil(secs * self.clock - 1e-9)) if secs > 0 else 0
+
     def with_controller(self, controller: Any) -> "HardwareModel":
         """The same hardware around another controller.
 
