@@ -102,3 +102,27 @@ def test_ngrc_design_refuses_what_it_cannot_build(circuit):
     hw = PAPER_BOARD.hardware_model(fx).replace(latency=0)
     with pytest.raises(ConfigError, match="no solve time and no latency"):
         cosimulate_ngrc(build_ngrc_design(fx, hw), hw, circuit_plant(), ref, ticks=10)
+
+
+def test_desn_export_writes_an_ngrc_controllers_logic(circuit, tmp_path, capsys):
+    from toolkit.cli import main
+    from toolkit.hardware import design_from_controller
+    from toolkit.rc import save_controller
+
+    _, _, _, ctrl = circuit
+    base = tmp_path / "ngrc"
+    save_controller(ctrl, base)
+    out, hdl = tmp_path / "exp", tmp_path / "hdl"
+    assert main(["export", str(base), "--out", str(out), "--hdl", str(hdl)]) == 0
+    text = capsys.readouterr().out
+    assert "NG-RC" in text and "cycles per evaluation" in text
+    assert (out / "ngrc.h").exists() and (out / "resources.json").exists()
+    verilog = (hdl / "ngrc_eval.v").read_text()
+    assert "module ngrc_eval" in verilog and "dac_code0" in verilog
+    assert "cycles from `start` to `done`" in (hdl / "README.md").read_text()
+    # --synth is the deep ESN's; the NG-RC's library path says so in one line, as does
+    # asking for a reservoir design from an NG-RC file
+    assert main(["export", str(base), "--out", str(tmp_path / "exp2"), "--synth"]) == 2
+    assert "for an NG-RC give --hdl DIR" in capsys.readouterr().err
+    with pytest.raises(ConfigError, match="has no reservoir layers"):
+        design_from_controller(base)

@@ -111,6 +111,9 @@ def design_from_controller(path: str | os.PathLike[str], *, word_bits: int | Non
         check(out_range > 0, f"--out-range {out_range!r}: must be > 0")
         out_fmt = QFormat.fitting(out_range, min(32, 64 - word_bits))
     ctrl: Any = load_controller(path)  # a reservoir controller with compiled_layers()
+    check(hasattr(ctrl, "compiled_layers"),
+          f"{path}: a {type(ctrl).__name__} has no reservoir layers; quantise an NG-RC with "
+          f"FixedPointNGRC.from_controller (desn export handles both)")
     layers = ctrl.compiled_layers()
     esn = FixedPointESN.from_layers(list(layers), state_fmt=state_fmt, out_fmt=out_fmt, lut=lut,
                                     dt_clk=1.0 / clock)
@@ -153,9 +156,16 @@ def cmd_export(args: argparse.Namespace) -> int:
     from toolkit._io import check_out, write_metadata
     from toolkit.hardware import export_c_header, export_mem, resource_estimate
 
+    from toolkit.rc import NGRCController, load_controller
+
     tic = time.perf_counter()
     base = Path(args.controller)
     out = check_out(args.out or Path("results") / "export" / _export_name(base))
+    ctrl = load_controller(base)
+    if isinstance(ctrl, NGRCController):
+        _export_ngrc_cmd(ctrl, args, out)
+        write_metadata(out, wall_seconds=time.perf_counter() - tic, controller=str(base))
+        return 0
     if args.hdl or args.synth:  # the HDL options checked before any work
         from toolkit.hardware.hdl import Ecp5Part, MacSchedule
 
@@ -181,3 +191,36 @@ def cmd_export(args: argparse.Namespace) -> int:
         cli_export(esn, args, out)
     write_metadata(out, wall_seconds=time.perf_counter() - tic, controller=str(base))
     return 0
+
+
+def _export_ngrc_cmd(ctrl: Any, args: argparse.Namespace, out: Path) -> None:
+    """``desn export`` of an NG-RC: C header and memories, the estimate, ``--hdl`` Verilog."""
+    from toolkit.hardware import FixedPointNGRC, QFormat, export_ngrc, ngrc_resource_estimate
+    from toolkit.hardware._board import PAPER_BOARD as B
+
+    check(not args.synth, "--synth is for a deep ESN's tick; for an NG-RC give --hdl DIR (its Verilog)")
+    frac = args.word_bits - 8 if args.frac_bits is None else args.frac_bits
+    check(isinstance(args.clock, (int, float)) and args.clock > 0, f"--clock {args.clock!r}: must be a rate > 0 Hz")
+    fx = FixedPointNGRC.from_controller(ctrl, state_fmt=QFormat(args.word_bits, frac))
+    prefix = "ngrc" if args.prefix == "desn" else args.prefix
+    files = export_ngrc(fx, out, prefix=prefix)
+    est = ngrc_resource_estimate(fx)
+    write_json(out / "resources.json", est)
+    if args.json:
+        print(json.dumps(est, indent=2))
+    else:
+        print(f"design: NG-RC, m = {fx.n_outputs}, l = {fx.n_inputs}, k = {fx.k} taps spaced {fx.s}, "
+              f"{len(fx.exponents)} monomials; state {fx.state_fmt}, weights {fx.weight_fmt}, "
+              f"output {fx.out_fmt}")
+        for key, value in est.items():
+            print(f"  {key:42s} {value}")
+        print(f"wrote {files['header']}, {files['manifest']}, {out / 'resources.json'}")
+    if args.hdl:
+        from toolkit.hardware.hdl import build_ngrc_design, write_ngrc_hdl
+
+        hw = B.replace(clock=args.clock, sample_rate=args.clock).hardware_model(fx)
+        design = build_ngrc_design(fx, hw)
+        folder = write_ngrc_hdl(design, args.hdl)
+        print(f"wrote the NG-RC logic to {folder} ({design.cycles_per_eval} cycles per evaluation, "
+              f"{design.multiplies} products on one multiplier)")
+

@@ -19,7 +19,8 @@ from toolkit.hardware.hdl._export import (DEFAULT_SCHEDULE, HdlExport, cli_expor
                                           export_hdl, export_synth)
 from toolkit.hardware.hdl._maps import AdcMap, DacMap
 from toolkit.hardware.hdl._ngrc import (NGRCCosimResult, NGRCDesign, NGRCStep, NGRCTrace,
-                                       build_ngrc_design, cosimulate_ngrc, simulate_ngrc_rtl)
+                                       build_ngrc_design, cosimulate_ngrc, simulate_ngrc_rtl,
+                                       write_ngrc_hdl)
 from toolkit.hardware.hdl._schedule import MacSchedule
 from toolkit.hardware.hdl._sim import (AmaranthSimulator, CosimResult, CxxrtlSimulator, RtlTrace,
                                        cosimulate, simulate_rtl)
@@ -57,5 +58,6 @@ __all__ = [
     "simulate_rtl",
     "synthesize",
     "verilog_text",
+    "write_ngrc_hdl",
     "write_verilog",
 ]
