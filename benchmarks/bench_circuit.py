@@ -223,10 +223,16 @@ def main(argv=None) -> int:
                 line += f" {bs / bc:12.4f} {(sim / c_) / (bs / bc):7.2f}x"
             print(line)
         if base:
-            name = "circuit alone: plant_steps in a compiled loop"  # the same code in both trees
-            print(f"# the circuit-alone row runs the same code in both trees: its ratio "
-                  f"{(rows[name][0] / rows[name][2]) / (base[name][0] / base[name][2]):.2f}x is the "
-                  f"drift of the machine between the two measurements")
+            # a row that runs the same work in both trees measures the machine's drift: the
+            # dESN at ten steps per tick against a baseline that has only that step, else the
+            # circuit alone
+            fine = "dESN 2 x 30, compiled loop, 10 RK4 steps of 0.1 us"
+            name, bname = ((fine, "dESN 2 x 30, compiled loop") if fine in rows and fine not in base
+                           else ("circuit alone: plant_steps in a compiled loop",) * 2)
+            print(f"# '{name}' here and '{bname}' in the baseline do the same work: their ratio "
+                  f"{(rows[name][0] / rows[name][2]) / (base[bname][0] / base[bname][2]):.2f}x is the "
+                  f"drift of the machine between the two measurements (if the code of that loop "
+                  f"did not change)")
     get = lambda name: rows[name][0] / rows[name][2]  # noqa: E731
     rtf_desn, rtf_ngrc = get("dESN 2 x 30, compiled loop"), get("NG-RC on the board, HardwareModel.run")
     plant_us = rows["circuit alone: plant_steps in a compiled loop"][2] / rows["circuit alone: plant_steps in a compiled loop"][0]
