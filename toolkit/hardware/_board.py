@@ -58,9 +58,10 @@ class Board:
         current held over the tick); ``None``: the plant's own step ``h``. The board's
         noise enters at the ADC, so this step is purely numerical. Two steps of 0.5 us
         at the 1 MHz clock: on the double-scroll circuit under the paper's control, the
-        largest one-tick error against 500 steps is 9e-6 mV, 1e-5 of an ADC LSB, and
-        the stiffest decay rate times the step is 0.62 (RK4's limit: 2.785); see
-        ``benchmarks/bench_circuit_step.py``.
+        largest one-tick error against 500 steps is 1.1e-5 mV (1e-5 of an ADC LSB), the
+        fastest eigenvalue of a free run times the step is 0.62 (RK4's limit: 2.785),
+        and 40 realisations of ``circuit-fpga`` hold the same RMSE as at 0.1 us
+        (``studies/hardware/board_step.py``).
     """
 
     word_bits: int = 32
