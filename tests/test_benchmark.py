@@ -67,6 +67,7 @@ def test_an_ngrc_row_controls_rossler():
     # the NG-RC's cubic model of Rossler is near exact: far below the 1 % threshold
     assert row.controlled and row.relative_error < 1e-3, row.message
     assert row.hyperparameters["ngrc"]["k"] == 1 and "NG-RC dt" in row.message
+    assert row.exploration_p == row.hyperparameters["ngrc"]["p"]  # no retry: the rule's amplitude
 
 
 @needs_dysts
@@ -141,11 +142,14 @@ def test_auto_within_3x_of_the_presets_over_seeds_0_to_7(preset):
 @pytest.mark.slow
 @needs_dysts
 def test_a_blown_up_exploration_is_tried_again_gentler():
-    # SprottL, seed 0: the rule's p drove the free flow out of bounds in layer 1's
-    # exploration (t = 30.8); at p / 2 the deep ESN trains and controls (measured: final /
-    # uncontrolled 1.0e-3). SprottJerk, seed 0, leaves its bounds at p, p/2, p/4 and p/8.
+    # SprottL, seed 0: the rule's p drives the free flow out of bounds in layer 1's
+    # exploration; a gentler amplitude trains and controls (measured with the refined
+    # sigma: p / 4, control error per layer 4.48, 0.285, 0.0854, 0.0186). SprottJerk, seed
+    # 0, leaves its bounds at p, p/2, p/4 and p/8.
     ok = run_row("SprottL", "desn", 0)
     assert ok.controlled, ok.message
+    p = ok.hyperparameters["p"]  # the rule's; the row stores the amplitude it trained at
+    assert any(ok.exploration_p == pytest.approx(p / 2 ** j) for j in (1, 2, 3)), (ok.exploration_p, p)
     bad = run_row("SprottJerk", "desn", 0)
     assert bad.cause == "blew up during exploration"
     assert bad.message.count("p = ") == 4 and "every amplitude tried" in bad.message

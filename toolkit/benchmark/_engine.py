@@ -106,6 +106,10 @@ class BenchmarkRow:
         The flow's time scale and the step used.
     hyperparameters : dict
         What the auto rule gave (``desn`` rows).
+    exploration_p : float or None
+        The exploration amplitude the learned design trained at: the rule's ``p``, or
+        after a retry ``p / 2``, ``p / 4``, ... (``None`` for a model-based row or a
+        design that was not built).
     compile_seconds : float or None
         Time to build the flow's kernel and run its first step in this worker: numba's
         compilation the first time, a load from the on-disk cache (``toolkit.sim.cache_dir``)
@@ -132,6 +136,7 @@ class BenchmarkRow:
     T: float | None = None
     h: float | None = None
     hyperparameters: dict = field(default_factory=dict)
+    exploration_p: float | None = None
     compile_seconds: float | None = None
     seconds: float = 0.0
     cpu_seconds: float = 0.0
@@ -301,6 +306,9 @@ def _run_row(flow: str, controller: str, seed: int) -> BenchmarkRow:
         return failed("blew up during exploration", str(exc))
     except ConfigError as exc:
         return failed("controller failed", str(exc))
+    layers = getattr(ctrl, "layers", None)
+    p_used = getattr(ctrl, "p", None) if not layers else getattr(layers[0], "p", None)
+    info = {**info, "exploration_p": None if p_used is None else float(p_used)}
     traj = cast("Trajectory", simulate(plant, ctrl, reference, duration=_steps(PROTOCOL["final"] * T, h), state=loop,
                                        x0=state.x if loop is None else None, record_every=10, seed=fresh.spawn(1)[0]))
     if traj.diverged:
