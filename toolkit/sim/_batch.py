@@ -28,6 +28,25 @@ if TYPE_CHECKING:
     from ..plants import Plant
 
 CHUNK_BATCH = 1024  # steps per kernel call: bounds the per-chunk reference/noise arrays
+def _gemm_pack(layers: Sequence[Any], l: int, m: int) -> tuple[np.ndarray, np.ndarray]:
+    """The kernel's ``G`` and ``goffs`` for one controller shared by a batch.
+
+    Per layer the row-major ``(n + l) x (n + 2m + 1)`` matrix ``[[W, W_in, b], [W_out, 0, 0]]``
+    (one BLAS ``gemm`` with the trials' ``[u; y; r; 1]`` gives their pre-activations,
+    bias included, and the layer's readout), then the layers' ``1 / c``. Measured on
+    lorenz-deep's 4 x 50 loop, one core (``benchmarks/bench_memory.py``): 1.2-1.5x the
+    trials per second of the earlier gemm of ``[W | W_in]`` plus a readout ``gemv`` at
+    B = 1-8, the same at B = 64.
+    """
+    mats = []
+    for lay in layers:
+        n = lay.W.shape[0]
+        M = np.zeros((n + l, n + 2 * m + 1))
+        M[:n, :n], M[:n, n:n + 2 * m], M[:n, -1] = lay.W, lay.W_in, lay.b
+        M[n:, :n] = np.asarray(lay.W_out_, float).reshape(l, n)
+        mats.append(M.ravel())
+    offs = np.concatenate([[0], np.cumsum([M.size for M in mats])]).astype(np.int64)
+    return np.ascontiguousarray(np.concatenate(mats + [np.array([1.0 / lay.c for lay in layers])])), offs
 
 
 def _normalised(state: LoopState, D: int) -> LoopState:
@@ -126,6 +145,8 @@ def simulate_batch(plant: Plant, controllers: Any, references: Any, *, duration:
     inv_c = stack("inv_c")
     L = len(pk.sizes)
     NU = int(pk.offs[-1])
+    gemm = bool(L) and shared  # one gemm per layer for all trials: see _gemm_pack
+    G, goffs = _gemm_pack(layer_sets[0], l, m) if gemm else (np.zeros(1), pk.aoffs)
     u = np.zeros((NU, B))
     for b, s in enumerate(states):
         parts = list(s.u[:L]) + [np.zeros(n) for n in pk.sizes[len(s.u[:L]):]]
@@ -184,7 +205,7 @@ def simulate_batch(plant: Plant, controllers: Any, references: Any, *, duration:
             tic = time.perf_counter()
             hx_pos, hy_pos = kernel(
                 x, hx, hx_pos, hy, hy_pos, u, plant.p, pk.offs, pk.aoffs, pk.oofs, Wa, bias, inv_c, Wout,
-                n, h, plant.bound, r_half[: 2 * n + 1], noise_y[: n + 1], noise_x[:n], r_now[:n],
+                gemm, goffs, G, n, h, plant.bound, r_half[: 2 * n + 1], noise_y[: n + 1], noise_x[:n], r_now[:n],
                 gate_radius, gate_steps, latch, alive, status, k, record_every, rec_x, rec_y, rec_v, rec_vl)
             wall += time.perf_counter() - tic
             noise_cur = noise_y[n].copy()

@@ -387,6 +387,10 @@ def run_chunk(x, hx, hx_pos, hy, hy_pos, u, p, offs, aoffs, oofs, Wa, bias, inv_
 #   alive    (B,) int64     1 until the trial diverges; stepped no further then
 #   status   (2, B) int64   out: step of divergence (-1: none), records taken
 #   rec_x (B, R, nx), rec_y (B, R, m), rec_v (B, R, l), rec_vl (B, R, L, l)
+#   gemm     bool           one shared controller through _deriv_batch_gemm: G (flat)
+#                           holds per layer, from goffs[i], [[W, W_in, b], [W_out, 0, 0]]
+#                           row-major, then the L values 1 / c (Wa, bias, inv_c and Wout
+#                           are then unused); otherwise _deriv_batch
 @numba.njit(**FLAGS)
 def _deriv_batch(x, xd, u, rr, noise, p, offs, aoffs, oofs, Wa, bias, inv_c, Wout, latch,
                  dx, du, v, y, vl, pre, z, xb, yb, vb, ob):
@@ -517,8 +521,75 @@ def _deriv_batch(x, xd, u, rr, noise, p, offs, aoffs, oofs, Wa, bias, inv_c, Wou
 
 
 @numba.njit(**FLAGS)
+def _deriv_batch_gemm(x, xd, u, rr, noise, p, offs, aoffs, G, latch,
+                      dx, du, v, y, vl, zg, pg, xb, yb, vb, ob):
+    """``_deriv_batch`` for one controller shared by the trials, one BLAS ``gemm`` per
+    layer: ``G`` holds, per layer from ``aoffs[i]``, the row-major ``(n + l) x (n + 2m + 1)``
+    matrix ``[[W, W_in, b], [W_out, 0, 0]]``, ``zg`` the trials' ``[u; y; r; 1]`` (trial
+    index innermost), so one product gives every trial's pre-activation (bias
+    included) and the layer's readout; the ``tanh`` then runs over the layer's
+    ``n B`` contiguous values (vectorised whatever B is)."""
+    B = x.shape[0]
+    L = offs.shape[0] - 1
+    m = y.shape[0]
+    l = v.shape[0]
+    nx = x.shape[1]
+    for b in range(B):
+        for j in range(nx):
+            xb[j] = x[b, j]
+        plant_g(xb, p, yb)
+        for j in range(m):
+            y[j, b] = yb[j] + noise[j, b]
+    for j in range(l):
+        vj = v[j]
+        for b in range(B):
+            vj[b] = 0.0
+    eng = latch[0]
+    for i in range(L):
+        o0 = offs[i]
+        n = offs[i + 1] - o0
+        Kg = n + 2 * m + 1
+        R = n + l
+        zl = zg[:Kg]
+        zl[:n] = u[o0:o0 + n]
+        zl[n:n + m] = y
+        zl[n + m:n + 2 * m] = rr
+        zl[n + 2 * m] = 1.0
+        Gi = G[aoffs[i]:aoffs[i] + R * Kg].reshape((R, Kg))
+        pl = pg[:R]
+        np.dot(Gi, zl, pl)
+        for j in range(l):
+            acc = pl[n + j]
+            vj = v[j]
+            vlj = vl[i, j]
+            if i == 0:
+                for b in range(B):
+                    vlj[b] = acc[b]
+                    vj[b] += acc[b]
+            else:
+                for b in range(B):
+                    a = acc[b] if eng[b] != 0 else 0.0
+                    vlj[b] = a
+                    vj[b] += a
+        pf = pg[:n].reshape(n * B)
+        uf = u[o0:o0 + n].reshape(n * B)
+        df = du[o0:o0 + n].reshape(n * B)
+        ic = G[aoffs[L] + i]
+        for q in range(n * B):
+            df[q] = (_tanh(pf[q]) - uf[q]) * ic
+    for b in range(B):
+        for j in range(l):
+            vb[j] = v[j, b]
+        for j in range(nx):
+            xb[j] = x[b, j]
+        plant_f(xb, vb, xd[b], p, ob)
+        for j in range(nx):
+            dx[b, j] = ob[j]
+
+
+@numba.njit(**FLAGS)
 def run_batch(x, hx, hx_pos, hy, hy_pos, u, p, offs, aoffs, oofs, Wa, bias, inv_c, Wout,
-              n, h, bound, r_half, noise_y, noise_x, r_now, gate_radius, gate_steps, latch,
+              gemm, goffs, G, n, h, bound, r_half, noise_y, noise_x, r_now, gate_radius, gate_steps, latch,
               alive, status, k0, rec_every, rec_x, rec_y, rec_v, rec_vl):
     B, nx = x.shape
     m = hy.shape[2]
@@ -538,6 +609,9 @@ def run_batch(x, hx, hx_pos, hy, hy_pos, u, p, offs, aoffs, oofs, Wa, bias, inv_
     v = np.empty((l, B)); y = np.empty((m, B)); vl = np.zeros((max(L, 1), l, B))
     pre = np.empty((nmax, B)); z = np.empty((nmax + 2 * m, B))
     xb = np.empty(nx); yb = np.empty(m); vb = np.empty(l); ob = np.empty(nx)
+    zg = np.empty((nmax + 2 * m + 1, B)); pg = np.empty((nmax + l, B))  # gemm: [u; y; r; 1], products
+    uf = u.reshape(NU * B); usf = us.reshape(NU * B)
+    k1uf = k1u.reshape(NU * B); k2uf = k2u.reshape(NU * B); k3uf = k3u.reshape(NU * B)
     hh = 0.5 * h
     h6 = h / 6.0
     for k in range(n):
@@ -555,8 +629,12 @@ def run_batch(x, hx, hx_pos, hy, hy_pos, u, p, offs, aoffs, oofs, Wa, bias, inv_
                 for j in range(nx):
                     xb[j] = x[b, j]
                 _gate_batch(xb, ny, r_now[k], p, gate_radius, gate_steps, latch, k, b, yb)
-        _deriv_batch(x, xd0 if D > 0 else x, u, r_half[2 * k], ny, p, offs, aoffs, oofs, Wa, bias,
-                     inv_c, Wout, latch, k1x, k1u, v, y, vl, pre, z, xb, yb, vb, ob)
+        if gemm and MATVEC_BLAS:
+            _deriv_batch_gemm(x, xd0 if D > 0 else x, u, r_half[2 * k], ny, p, offs, goffs, G, latch, k1x, k1u,
+                              v, y, vl, zg, pg, xb, yb, vb, ob)
+        else:
+            _deriv_batch(x, xd0 if D > 0 else x, u, r_half[2 * k], ny, p, offs, aoffs, oofs, Wa, bias,
+                         inv_c, Wout, latch, k1x, k1u, v, y, vl, pre, z, xb, yb, vb, ob)
         if rec_every > 0 and (k0 + k) % rec_every == 0:
             for b in range(B):
                 if alive[b] != 0:
@@ -574,27 +652,36 @@ def run_batch(x, hx, hx_pos, hy, hy_pos, u, p, offs, aoffs, oofs, Wa, bias, inv_
         for b in range(B):
             for j in range(nx):
                 xs[b, j] = x[b, j] + hh * k1x[b, j]
-        for j in range(NU):
-            for b in range(B):
-                us[j, b] = u[j, b] + hh * k1u[j, b]
-        _deriv_batch(xs, xdm if D > 0 else xs, us, r_half[2 * k + 1], ny, p, offs, aoffs, oofs, Wa,
-                     bias, inv_c, Wout, latch, k2x, k2u, v, y, vl, pre, z, xb, yb, vb, ob)
+        for q in range(NU * B):  # flat: (NU, B) is contiguous, the loop vectorises
+            usf[q] = uf[q] + hh * k1uf[q]
+        if gemm and MATVEC_BLAS:
+            _deriv_batch_gemm(xs, xdm if D > 0 else xs, us, r_half[2 * k + 1], ny, p, offs, goffs, G, latch, k2x, k2u,
+                              v, y, vl, zg, pg, xb, yb, vb, ob)
+        else:
+            _deriv_batch(xs, xdm if D > 0 else xs, us, r_half[2 * k + 1], ny, p, offs, aoffs, oofs, Wa, bias,
+                         inv_c, Wout, latch, k2x, k2u, v, y, vl, pre, z, xb, yb, vb, ob)
         for b in range(B):
             for j in range(nx):
                 xs[b, j] = x[b, j] + hh * k2x[b, j]
-        for j in range(NU):
-            for b in range(B):
-                us[j, b] = u[j, b] + hh * k2u[j, b]
-        _deriv_batch(xs, xdm if D > 0 else xs, us, r_half[2 * k + 1], ny, p, offs, aoffs, oofs, Wa,
-                     bias, inv_c, Wout, latch, k3x, k3u, v, y, vl, pre, z, xb, yb, vb, ob)
+        for q in range(NU * B):  # flat: (NU, B) is contiguous, the loop vectorises
+            usf[q] = uf[q] + hh * k2uf[q]
+        if gemm and MATVEC_BLAS:
+            _deriv_batch_gemm(xs, xdm if D > 0 else xs, us, r_half[2 * k + 1], ny, p, offs, goffs, G, latch, k3x, k3u,
+                              v, y, vl, zg, pg, xb, yb, vb, ob)
+        else:
+            _deriv_batch(xs, xdm if D > 0 else xs, us, r_half[2 * k + 1], ny, p, offs, aoffs, oofs, Wa, bias,
+                         inv_c, Wout, latch, k3x, k3u, v, y, vl, pre, z, xb, yb, vb, ob)
         for b in range(B):
             for j in range(nx):
                 xs[b, j] = x[b, j] + h * k3x[b, j]
-        for j in range(NU):
-            for b in range(B):
-                us[j, b] = u[j, b] + h * k3u[j, b]
-        _deriv_batch(xs, xd1 if D > 0 else xs, us, r_half[2 * k + 2], ny, p, offs, aoffs, oofs, Wa,
-                     bias, inv_c, Wout, latch, k4x, k4u, v, y, vl, pre, z, xb, yb, vb, ob)
+        for q in range(NU * B):  # flat: (NU, B) is contiguous, the loop vectorises
+            usf[q] = uf[q] + h * k3uf[q]
+        if gemm and MATVEC_BLAS:
+            _deriv_batch_gemm(xs, xd1 if D > 0 else xs, us, r_half[2 * k + 2], ny, p, offs, goffs, G, latch, k4x, k4u,
+                              v, y, vl, zg, pg, xb, yb, vb, ob)
+        else:
+            _deriv_batch(xs, xd1 if D > 0 else xs, us, r_half[2 * k + 2], ny, p, offs, aoffs, oofs, Wa, bias,
+                         inv_c, Wout, latch, k4x, k4u, v, y, vl, pre, z, xb, yb, vb, ob)
         for j in range(NU):
             for b in range(B):
                 if alive[b] != 0:
