@@ -107,22 +107,89 @@ def test_batch_errors_are_one_line():
         simulate(L, None, None, duration=0.1, state=s, seed=1)
 
 
-def test_compare_starts_batched_equal_the_runs_one_by_one(lorenz_task, small_lorenz_esn):
-    from toolkit.compare import attractor_starts, run_from, runs_from
-
-    plant, _, ref = lorenz_task
-    starts = attractor_starts(plant, 9, seed=3, transient=5.0, span=20.0)  # 9 >= MIN_BATCH: batched
-    seeds = [np.random.SeedSequence([3, i]) for i in range(9)]
-    batched = runs_from(small_lorenz_esn, plant, ref, starts, duration=10.0, record_every=20, seeds=seeds)
-    single = [run_from(small_lorenz_esn, plant, ref, s, duration=10.0, record_every=20, ss=ss)
-              for s, ss in zip(starts, seeds)]
-    assert len(batched) == 9
+def assert_same_runs(batched, single):
+    assert len(batched) == len(single)
     for a, b in zip(batched, single):
         assert a.diverged == b.diverged and a.failures == b.failures == 0
         np.testing.assert_allclose(a.t, b.t, rtol=0, atol=1e-12)
         for f in ("error", "y", "v"):
             np.testing.assert_allclose(getattr(a, f), getattr(b, f), **CLOSE)
+
+
+def test_compare_starts_batched_equal_the_runs_one_by_one(lorenz_task, small_lorenz_esn):
+    from toolkit.compare import ONE_BY_ONE, Batching, attractor_starts, run_from, runs_from
+
+    plant, _, ref = lorenz_task
+    starts = attractor_starts(plant, 9, seed=3, transient=5.0, span=20.0)
+    seeds = [np.random.SeedSequence([3, i]) for i in range(9)]
+    single = [run_from(small_lorenz_esn, plant, ref, s, duration=10.0, record_every=20, ss=ss)
+              for s, ss in zip(starts, seeds)]
+    # the default: the 5 starts of `desn compare --starts 5` in one kernel call; groups of
+    # 4 + 4 + 1 (the last alone); and the reference path
+    assert Batching().groups(5) == [(0, 5, True)]
+    assert Batching(size=4).groups(9) == [(0, 4, True), (4, 8, True), (8, 9, False)]
+    assert ONE_BY_ONE.groups(2) == [(0, 1, False), (1, 2, False)]
+    for batching in (None, Batching(size=4), ONE_BY_ONE):
+        for n in (5, 9):
+            got = runs_from(small_lorenz_esn, plant, ref, starts[:n], duration=10.0, record_every=20,
+                            seeds=seeds[:n], batching=batching)
+            assert_same_runs(got, single[:n])
     # the controller holds the target from these starts: the comparison is of controlled runs
-    assert all(r.final_error() < 0.05 for r in batched) and max(r.error[0] for r in batched) > 10
+    assert all(r.final_error() < 0.05 for r in single) and max(r.error[0] for r in single) > 10
     with pytest.raises(ConfigError, match="one per start"):
         runs_from(small_lorenz_esn, plant, ref, starts, duration=1.0, record_every=20, seeds=seeds[:2])
+
+
+def test_a_comparison_batched_equals_it_one_by_one():
+    """``desn compare``'s dESN row (4 layers of 50 trained on Lorenz, engagement latch)
+    from 4 starts of one seed in one kernel call, against the starts one by one."""
+    from toolkit.compare import ONE_BY_ONE, compare
+    from toolkit.experiments import get_experiment
+
+    exp = get_experiment("lorenz-uss")
+    exp = exp.replace(compare=exp.compare.replace(duration=6.0, window=2.0, span=60.0))
+    rows = {}
+    for name, batching in (("batched", None), ("one by one", ONE_BY_ONE)):
+        result = compare(exp, controllers=["desn"], n_starts=4, seeds=[1], studies=(), batching=batching)
+        rows[name] = result.rows[0].to_json()
+    a, b = rows["batched"], rows["one by one"]
+    assert a["starts"] == b["starts"] == 4 and a["successes"] == b["successes"] and a["diverged"] == b["diverged"]
+    for key in ("final_error", "final_error_max", "mean_error", "mean_error_max", "control_rms", "control_max"):
+        assert a[key] == pytest.approx(b[key], rel=1e-9, abs=1e-12), key
+    assert (a["settling_time"] is None) == (b["settling_time"] is None)
+    if a["settling_time"] is not None:  # a time on the record grid: the same sample
+        assert a["settling_time"] == pytest.approx(b["settling_time"], abs=1e-9)
+    assert a["mean_error"] < 1.0  # controlled runs (the row is not comparing two failures)
+
+
+@pytest.mark.parametrize("make, words", [
+    (lambda B: B(size=0), "Batching size = 0: must be an integer in [1, 1000]"),
+    (lambda B: B(min_size=2.5), "Batching min_size = 2.5: must be an integer"),
+    (lambda B: B(size=True), "Batching size = True"),
+])
+def test_bad_batching_is_one_line(make, words):
+    from toolkit.compare import Batching
+
+    with pytest.raises(ConfigError) as exc:
+        make(Batching)
+    assert words in str(exc.value) and "\n" not in str(exc.value)
+
+
+def test_a_bad_batch_is_one_line_before_any_work():
+    from toolkit.compare import compare
+
+    L, M = Lorenz63(), MackeyGlass()
+    r = Constant(L.positive_uss().y)
+    ctrl = Deep(layers(0, (10,), 3, 3), 0.05)
+    good = initial_state(L)
+    cases = [
+        ([good, initial_state(M)], "states[1]: x has shape (1,); the plant has 3 states"),
+        ([good, simulate(L, Deep(layers(0, (12,), 3, 3), 0.05), r, duration=0.01, state=initial_state(L)).final_state],
+         "states[1]: reservoir states of sizes (12,); the controller's layers have (10,)"),
+    ]
+    for states, words in cases:
+        with pytest.raises(ConfigError) as exc:
+            simulate_batch(L, ctrl, r, duration=0.1, states=states)
+        assert words in str(exc.value) and "\n" not in str(exc.value)
+    with pytest.raises(ConfigError, match="batching = 'yes': give a toolkit.compare.Batching"):
+        compare("lorenz-uss", controllers=["desn"], studies=(), batching="yes")

@@ -11,10 +11,10 @@ experiment's :class:`toolkit.experiments.CompareSettings`.
 
 from ._cli import add_parser
 from ._report import write_report
-from ._runner import (STUDIES, CompareOptions, CompareResult, Run, Timed, attractor_starts, compare,
-                      run_from, runs_from, summarise)
+from ._runner import (ONE_BY_ONE, STUDIES, Batching, CompareOptions, CompareResult, Run, Timed,
+                      attractor_starts, compare, run_from, runs_from, summarise)
 
 __all__ = [
     "compare", "CompareResult", "CompareOptions", "write_report", "Run", "run_from", "runs_from", "summarise",
-    "attractor_starts", "Timed", "STUDIES", "add_parser",
+    "attractor_starts", "Timed", "STUDIES", "add_parser", "Batching", "ONE_BY_ONE",
 ]

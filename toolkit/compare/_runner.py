@@ -218,23 +218,75 @@ def run_from(controller: Controller, plant: Plant, reference: Reference, start: 
     return _scored(plant, traj, start, scored_by)
 
 
-#: starts advanced together in one kernel call by :func:`runs_from` (a reservoir controller),
-#: and the fewest worth it: measured on lorenz-deep (trial-steps per CPU second against
-#: one-by-one runs of the single-run kernel) 0.46x at B = 2, 0.9x at 4, 1.7x at 8, 2.4x at 64
-BATCH, MIN_BATCH = 64, 8
+@dataclass(frozen=True)
+class Batching:
+    """How a comparison advances a reservoir controller's starts of one seed.
+
+    A controller with ``compiled_layers()`` (the dESN rows) runs its starts ``size``
+    at a time in one kernel call (``simulate`` with a list of states: the trial index
+    innermost, the trained controller's weights shared by the trials, one ``gemm``
+    per layer), each start with its own state, noise streams and engagement latch as
+    when it runs alone; the runs are scored by the same code. The numbers equal the
+    one-by-one runs' within 1e-10 relative (the kernels sum in another order;
+    ``tests/test_batch.py``). A group of fewer than ``min_size`` starts, and any other
+    controller, runs start by start.
+
+    Attributes
+    ----------
+    size : int
+        The most starts in one kernel call; ``1`` runs every start alone through the
+        single-run kernel (:data:`ONE_BY_ONE`, the reference).
+    min_size : int
+        The fewest starts worth a batch. Measured on lorenz-deep's 4 x 50 loop, one
+        core (``python benchmarks/bench_memory.py``): a batch of B starts gives 0.6x
+        (B = 2), 1.05x (4), 1.2x (5), 1.6x (8) and 2.0x (64) the trial-steps per CPU
+        second of the single-run kernel one by one.
+    """
+
+    size: int = 64
+    min_size: int = 4
+
+    def __post_init__(self) -> None:
+        for name in ("size", "min_size"):
+            v = getattr(self, name)
+            check(isinstance(v, (int, np.integer)) and not isinstance(v, bool) and 1 <= v <= MAX_STARTS,
+                  f"Batching {name} = {v!r}: must be an integer in [1, {MAX_STARTS}]")
+
+    def groups(self, n: int) -> list[tuple[int, int, bool]]:
+        """``(first, stop, batched)`` of the groups ``n`` starts run in.
+
+        Parameters
+        ----------
+        n : int
+            Number of starts.
+
+        Returns
+        -------
+        list of (int, int, bool)
+            Consecutive ranges covering ``0 .. n``; ``batched`` when the range runs as
+            one kernel call.
+        """
+        out = []
+        for i in range(0, n, self.size):
+            stop = min(i + self.size, n)
+            out.append((i, stop, self.size > 1 and stop - i >= self.min_size))
+        return out
+
+
+#: every start alone through the single-run kernel: the reference of the batched runs
+ONE_BY_ONE = Batching(size=1)
 
 
 def runs_from(controller: Controller, plant: Plant, reference: Reference, starts: Sequence[LoopState], *,
               duration: float, record_every: int, seeds: Sequence[np.random.SeedSequence],
-              scored_by: tuple[Plant, Reference] | None = None) -> list[Run]:
+              scored_by: tuple[Plant, Reference] | None = None, batching: Batching | None = None) -> list[Run]:
     """:func:`run_from` for every start; a reservoir controller's runs are batched.
 
-    A controller with ``compiled_layers()`` runs its starts ``BATCH`` at a time in one
-    kernel call (``simulate`` with a list of states: the trial index innermost, one
-    controller's weights shared), which gives the one-by-one runs' numbers within
-    1e-10 relative (``tests/test_batch.py``); a group of fewer than ``MIN_BATCH``
-    starts (slower batched) and any other controller run start by start through
-    :func:`run_from`.
+    A controller with ``compiled_layers()`` runs its starts in groups of ``batching``
+    (:class:`Batching`: by default up to 64 starts in one kernel call from 4 on);
+    any other controller, and ``batching=ONE_BY_ONE``, runs start by start through
+    :func:`run_from`. Either way each start has the noise streams of its seed and is
+    scored the same way.
 
     Parameters
     ----------
@@ -250,25 +302,36 @@ def runs_from(controller: Controller, plant: Plant, reference: Reference, starts
         The noise streams of each run, one per start.
     scored_by : (Plant, Reference), optional
         As in :func:`run_from`: score on another plant's outputs (an oracle row's twin).
+    batching : Batching, optional
+        Default ``Batching()``.
 
     Returns
     -------
     list of Run
     """
     check(len(seeds) == len(starts), f"{len(seeds)} noise seeds for {len(starts)} starts: give one per start")
+    batching = _batching(batching)
+    compiled = hasattr(controller, "compiled_layers")
     out: list[Run] = []
-    for i in range(0, len(starts), BATCH):
-        group = list(starts[i:i + BATCH])
-        if len(group) < MIN_BATCH or not hasattr(controller, "compiled_layers"):
+    for i, stop, batched in batching.groups(len(starts)):
+        group, sss = list(starts[i:stop]), seeds[i:stop]
+        if not (batched and compiled):
             out.extend(run_from(controller, plant, reference, s, duration=duration, record_every=record_every,
-                                ss=ss, scored_by=scored_by) for s, ss in zip(group, seeds[i:i + BATCH]))
+                                ss=ss, scored_by=scored_by) for s, ss in zip(group, sss))
             continue
-        states = [_seeded(s, plant, ss) for s, ss in zip(group, seeds[i:i + BATCH])]
+        states = [_seeded(s, plant, ss) for s, ss in zip(group, sss)]
         trajs = simulate(plant, controller, reference, duration=duration, state=states,
                          record_every=record_every)
         assert isinstance(trajs, list)
         out.extend(_scored(plant, traj, s, scored_by) for traj, s in zip(trajs, group))
     return out
+
+
+def _batching(batching: object) -> Batching:
+    check(batching is None or isinstance(batching, Batching),
+          f"batching = {batching!r}: give a toolkit.compare.Batching, e.g. Batching(size=1) "
+          f"(toolkit.compare.ONE_BY_ONE) to run the starts one by one")
+    return batching if isinstance(batching, Batching) else Batching()
 
 
 def _scored(plant: Plant, traj: Trajectory, start: LoopState,
@@ -454,8 +517,10 @@ class _Session:
     """Caches of one comparison: starts per (plant, seed), learned controllers."""
 
     def __init__(self, experiment: Experiment, nominal: Plant, reference: Reference, design: dict[str, Any],
-                 seeds: Sequence[int], n_starts: int, log: Callable[[str], None], board: Any = None) -> None:
+                 seeds: Sequence[int], n_starts: int, log: Callable[[str], None], board: Any = None,
+                 batching: Batching | None = None) -> None:
         self.board = board
+        self.batching = _batching(batching)
         self.experiment, self.task = experiment, experiment.compare
         self.nominal, self.reference = nominal, reference
         self.design, self.seeds, self.n_starts, self.log = design, list(seeds), n_starts, log
@@ -508,7 +573,8 @@ def _evaluate(session: _Session, spec: ControllerSpec, plant: Plant, key: str, *
         runner: Any = timer if (time_steps and not compiled) else run_ctrl
         run_starts = [ctrl.start(st) for st in starts] if isinstance(ctrl, Oracle) else list(starts)
         seed_runs = runs_from(runner, p_run, r_run, run_starts, duration=task.duration,
-                              record_every=task.record_every, seeds=sss, scored_by=scored_by)
+                              record_every=task.record_every, seeds=sss, scored_by=scored_by,
+                              batching=session.batching)
         if time_steps and cost is None:  # the deployment footing, on the first seed's runs
             if session.board is not None:  # the board model's Python tick: what the emulator runs
                 cost = timer.cost() if timer is not None and timer.wall else None
@@ -607,7 +673,7 @@ def compare(experiment: str | Experiment, *, controllers: Sequence[str] | None =
             seeds: Sequence[int] = (0,), n_starts: int = 5, options: CompareOptions | None = None,
             studies: Sequence[str] = STUDIES, robust_controllers: Sequence[str] | None = None,
             robust_starts: int | None = None, log: Callable[[str], None] | None = None,
-            progress: bool = False, hardware: str = "none") -> CompareResult:
+            progress: bool = False, hardware: str = "none", batching: Batching | None = None) -> CompareResult:
     """Compare controllers on a task, nominally and in the robustness studies.
 
     Parameters
@@ -642,6 +708,10 @@ def compare(experiment: str | Experiment, *, controllers: Sequence[str] | None =
         the same ADCs (the plant's measurement noise input-referred there), one tick of
         computation, the latency line, the DAC and the V-to-I stage; learned rows train in
         floating point and run as their fixed-point twins. Nominal comparison only.
+    batching : Batching, optional
+        How a reservoir row's starts of one seed run (default ``Batching()``: in one
+        kernel call; :data:`ONE_BY_ONE`: start by start, the same numbers within
+        1e-10 relative).
 
     Returns
     -------
@@ -672,6 +742,7 @@ def compare(experiment: str | Experiment, *, controllers: Sequence[str] | None =
         check(s in STUDIES, f"study {s!r}: choose from {', '.join(STUDIES)}")
     check(hardware in HARDWARE, f"hardware = {hardware!r}: choose from {', '.join(HARDWARE)}")
     board = HARDWARE[hardware]
+    batching = _batching(batching)
     names = list(controllers) if controllers is not None else list(task.controllers)
     specs = [get_controller(n) for n in names]
     options = options or CompareOptions()
@@ -693,7 +764,8 @@ def compare(experiment: str | Experiment, *, controllers: Sequence[str] | None =
     bar = _progress_bar(progress, len(specs), experiment.name)
     if bar is not None:
         log = bar.set_postfix_str  # the lines become the bar's description
-    session = _Session(experiment, nominal, reference, design, seeds, n_starts, log, board=board)
+    session = _Session(experiment, nominal, reference, design, seeds, n_starts, log, board=board,
+                       batching=batching)
     result = CompareResult(experiment=experiment, rows=[], seeds=seeds, n_starts=n_starts)
 
     # design every model-based controller first: a bad option fails before any run

@@ -130,6 +130,16 @@ def simulate_batch(plant: Plant, controllers: Any, references: Any, *, duration:
     refs = [as_reference(r, m) if r is not None else None for r in refs]
     d = max(steps_of(delta, h, "delta"), 1)
     D = int(round(plant.delay / h))
+    sizes_l = next(iter(sizes))
+    for i, s in enumerate(states):  # a state of another plant or controller: one line, before any work
+        check(np.shape(s.x) == (nx,), f"states[{i}]: x has shape {np.shape(s.x)}; the plant has {nx} states")
+        check(np.shape(s.hx) == (D + 1, nx) or D == 0,
+              f"states[{i}]: a delay history of shape {np.shape(s.hx)}; the plant's delay needs {(D + 1, nx)}")
+        check(np.ndim(s.hy) == 2 and np.shape(s.hy)[1] == m,
+              f"states[{i}]: an output history of shape {np.shape(s.hy)}; the plant has {m} outputs")
+        got = tuple(len(q) for q in s.u[:len(sizes_l)])
+        check(got == sizes_l[:len(got)],
+              f"states[{i}]: reservoir states of sizes {got}; the controller's layers have {sizes_l}")
     states = [_normalised(_ensure_history(s.copy(), d), D) for s in states]
     hy_len = {s.hy.shape[0] for s in states}
     if len(hy_len) > 1:  # grow every output ring to the longest
