@@ -4,11 +4,12 @@ Run: ``python benchmarks/bench_memory.py`` (``--batch-only`` skips the training 
 
 Batched trials (``simulate_batch``): B runs of ``lorenz-deep``'s 4-layer control loop
 and of ``mg-uss``'s loop, from the trained controller's final state (x perturbed,
-each trial its own noise seed), for B = 1, 8, 64: the memory per trial (the peak of
+each trial its own noise seed), for B = 1, 2, 4, 5, 8, 64: the memory per trial (the peak of
 NumPy's allocations during the call, ``tracemalloc``, over B: records, per-chunk
 reference and noise arrays, states; the kernel's own buffers are allocated once per
 call and listed from their sizes) and trials per CPU second (one core, one BLAS
-thread) against B = 1, all in this run.
+thread) against B = 1 and against the same trials one by one through the single-run
+kernel (the crossover sets ``toolkit.compare.Batching.min_size``), all in this run.
 
 Training: Each configuration runs in a fresh
 subprocess that imports the toolkit, warms the compiled kernel, then trains one
@@ -57,7 +58,7 @@ def measure(T: float) -> dict:
 
 
 def batch_rows(name, steps, overrides=None):
-    """Per-trial memory and trials per CPU second of one preset's loop for B = 1, 8, 64."""
+    """Per-trial memory and trials per CPU second of one preset's loop for B = 1 to 64."""
     from threadpoolctl import threadpool_limits
 
     from toolkit.experiments import get_experiment, prepare
@@ -68,7 +69,7 @@ def batch_rows(name, steps, overrides=None):
     start = ctrl.history_.final_state
     dur = steps * plant.h
     rows = []
-    for B in (1, 8, 64):
+    for B in (1, 2, 4, 5, 8, 64):  # 5: desn compare's default starts
         states = []
         for b in range(B):
             ss = np.random.SeedSequence(100 + b).spawn(2)
