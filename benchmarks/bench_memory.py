@@ -94,6 +94,20 @@ def batch_rows(name, steps, overrides=None):
         # u (5 NU), v, y, the layer outputs, the product's pre-activation and input
         kernel_bytes = 8 * (8 * nx + 5 * NU + l + m + len(sizes) * l + 2 * max(sizes) + 2 * m)
         rows.append(dict(B=B, per_trial=peak / B, kernel=kernel_bytes, trials_per_s=B / best, ok=ok))
+    prior = {}  # the batch kernel before one gemm per layer (B = 5, 64; the last row's starts)
+    from toolkit.sim import _batch
+
+    with threadpool_limits(limits=1):
+        for B in (5, 64):
+            sts = states[:B]
+            _batch.GEMM = False
+            try:
+                simulate_batch(plant, ctrl, ref, duration=10 * plant.h, states=deepcopy(sts))
+                tic = time.process_time()
+                simulate_batch(plant, ctrl, ref, duration=dur, states=deepcopy(sts), record_every=10)
+                prior[B] = B / (time.process_time() - tic)
+            finally:
+                _batch.GEMM = True
     one_by_one = {}
     with threadpool_limits(limits=1):  # the same 8 trials one by one through the single-run kernel
         for tanh in (TANH_FAST, TANH_LIBM):  # this kernel, and the kernel before (the reference)
@@ -113,6 +127,10 @@ def batch_rows(name, steps, overrides=None):
               f"of kernel buffers), {r['trials_per_s']:8.2f} trials per CPU second = "
               f"{r['trials_per_s'] / base:5.2f}x B = 1, {r['trials_per_s'] / single:5.2f}x one by one, "
               f"{r['trials_per_s'] / before:5.2f}x the kernel before ({r['ok']}/{r['B']} ok)")
+    for B, rate in prior.items():
+        now = next(r["trials_per_s"] for r in rows if r["B"] == B)
+        print(f"  B = {B:>2}, the batch kernel before (gemm of [W | W_in] + readout product per layer): "
+              f"{rate:8.2f} trials per CPU second; one gemm per layer: {now / rate:5.2f}x that")
     return rows
 
 

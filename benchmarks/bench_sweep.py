@@ -3,6 +3,7 @@
     python benchmarks/bench_sweep.py [--trials 40] [--seconds 0.25] [--repeats 3]
     python benchmarks/bench_sweep.py --preset lorenz-deep [--set T_train=10 ...] [--repeats 1]
     python benchmarks/bench_sweep.py --sleep | --dask
+    python benchmarks/bench_sweep.py --split lorenz-deep [--trials 6] [--set ...]
 
 Default trials are a CPU-bound pure-Python stand-in of ``--seconds`` each; ``--preset``
 runs real trials instead (``desn sweep``'s default trial function, one seed per trial),
@@ -15,7 +16,17 @@ The reference, measured in the same run: two bare processes running the stand-in
 loop side by side against one after the other -- what the cores themselves give
 (shared caches, frequency, a virtual machine's neighbours). ``--sleep`` makes the
 trials sleep instead of compute: the engine's own overhead without any CPU contention.
-``--dask`` adds a run on a 2-process Dask ``LocalCluster``. Prints, never asserts.
+``--dask`` adds a run on a 2-process Dask ``LocalCluster``.
+
+``--split PRESET`` asks whether a sweep of real trials is worth batching: it runs a
+serial sweep of ``--trials`` seeds of the preset (one worker, one BLAS thread) and
+prints where a trial's time goes (from each trial's ``result.json``: the layers'
+training phases -- exploration through the single-run kernel with the training layer,
+and the ridge fit -- against the rest: the free run, the control phases, the
+uncontrolled reference run, scoring), then, in the same run, the trials per CPU second
+of those trials' control phases advanced as one batch (each trial its own trained
+controller, of the same sizes) against one by one -- the most batching them could
+give. Prints, never asserts.
 """
 
 from __future__ import annotations
@@ -115,6 +126,56 @@ def _spec(args):
     return spec, busy_trial, f"trials of ~{args.seconds} s ({what})"
 
 
+def split(preset: str, trials: int, sets: list) -> None:
+    """``--split``: a serial sweep's time split and its control phases batched against one by one."""
+    import json
+    from copy import deepcopy
+
+    from threadpoolctl import threadpool_limits
+
+    from toolkit.experiments import fit_controller, get_experiment
+    from toolkit.sim import simulate
+
+    exp = get_experiment(preset)
+    fixed = {k: list(v) if isinstance(v, tuple) else v for k, v in exp.parse(sets).items()}
+    spec = SweepSpec.from_dict({"sweep": {"name": "split", "preset": preset, "seeds": trials, "entropy": 0,
+                                          "metrics": ["control_error@-1"], "fixed": fixed}})
+    print(f"{trials} {preset} trials (one seed each), serial; load average {_load()}")
+    preset_trial(preset, seed=np.random.SeedSequence(99), overrides=spec.fixed)  # compile, as a user's earlier run
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        result = run_sweep(spec, Path(tmp) / "s", workers=1, progress=False)
+        wall = time.perf_counter() - t0
+        docs = [json.loads(p.read_text()) for p in sorted((Path(tmp) / "s" / "trials").glob("*.json"))]
+    runs = [d["result"] for d in docs if d.get("result")]
+    total = sum(r["wall_seconds"] for r in runs)
+    train = sum(lay["train_seconds"] or 0.0 for r in runs for lay in r["layers"])
+    print(f"sweep of {spec.n_trials} trials: {wall:.1f} s wall ({result.counts}); inside the trials {total:.1f} s: "
+          f"training phases {train:.1f} s ({train / total:.0%}), the rest {total - train:.1f} s "
+          f"({1 - train / total:.0%}: free run, control phases, uncontrolled run, scoring)")
+    # the control phases of B trials, each its own controller: one batch against one by one
+    B = min(trials, 8)
+    fitted = [fit_controller(exp, seed=np.random.SeedSequence(0, spawn_key=(i,)), overrides=spec.fixed)
+              for i in range(B)]
+    plant, ref = fitted[0][1], fitted[0][2]
+    ctrls = [c for c, _, _ in fitted]
+    states = [c.history_.final_state for c in ctrls]
+    dur = exp.with_overrides(spec.fixed).protocol.control_time
+    with threadpool_limits(limits=1):
+        simulate(plant, ctrls, ref, duration=10 * plant.h, state=deepcopy(states))  # compile
+        t0 = time.process_time()
+        simulate(plant, ctrls, ref, duration=dur, state=deepcopy(states), record_every=10)
+        batched = time.process_time() - t0
+        t0 = time.process_time()
+        for c, st in zip(ctrls, deepcopy(states)):
+            simulate(plant, c, ref, duration=dur, state=st, record_every=10)
+        single = time.process_time() - t0
+    print(f"their control phases ({B} trials x {dur:g} time units, each its own controller): batched "
+          f"{batched:.2f} CPU-s, one by one {single:.2f} CPU-s: x{single / batched:.2f} "
+          f"(> 1: batching would help; the rest is at most {1 - train / total:.0%} of a trial)")
+    print(f"load average after: {_load()}")
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--trials", type=int, default=40)
@@ -126,7 +187,11 @@ def main(argv=None) -> None:
     parser.add_argument("--dask", action="store_true", help="also run on a 2-process Dask LocalCluster")
     parser.add_argument("--sleep", action="store_true",
                         help="trials sleep instead of computing: measures the engine, not the CPUs")
+    parser.add_argument("--split", metavar="PRESET",
+                        help="where a PRESET trial's time goes, and its control phases batched vs one by one")
     args = parser.parse_args(argv)
+    if args.split:
+        return split(args.split, args.trials if args.trials != 40 else 6, args.set)
     repeats = args.repeats or (1 if args.preset else 3)
 
     spec, trial, what = _spec(args)

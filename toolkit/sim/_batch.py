@@ -28,6 +28,9 @@ if TYPE_CHECKING:
     from ..plants import Plant
 
 CHUNK_BATCH = 1024  # steps per kernel call: bounds the per-chunk reference/noise arrays
+#: a shared controller's products as one gemm per layer (False: the batch kernel before,
+#: a gemm of [W | W_in] and a readout product per layer; benchmarks/bench_memory.py's reference)
+GEMM = True
 def _gemm_pack(layers: Sequence[Any], l: int, m: int) -> tuple[np.ndarray, np.ndarray]:
     """The kernel's ``G`` and ``goffs`` for one controller shared by a batch.
 
@@ -155,7 +158,7 @@ def simulate_batch(plant: Plant, controllers: Any, references: Any, *, duration:
     inv_c = stack("inv_c")
     L = len(pk.sizes)
     NU = int(pk.offs[-1])
-    gemm = bool(L) and shared  # one gemm per layer for all trials: see _gemm_pack
+    gemm = bool(L) and shared and GEMM  # one gemm per layer for all trials: see _gemm_pack
     G, goffs = _gemm_pack(layer_sets[0], l, m) if gemm else (np.zeros(1), pk.aoffs)
     u = np.zeros((NU, B))
     for b, s in enumerate(states):
