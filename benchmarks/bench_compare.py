@@ -6,8 +6,9 @@ In one run, on one core (one BLAS thread), interleaved (batched, one by one, one
 one, batched, ...) so that a slow spell of the machine hits both:
 
 1. the closed-loop part alone: :func:`toolkit.compare.runs_from` of the trained dESN
-   (the experiment's ``learned_from`` design, seed 0) from the ``--starts`` starts of
-   seed 0, ``Batching()`` against ``ONE_BY_ONE``;
+   (the experiment's ``learned_from`` design, seed 0) from 2, 4 and ``--starts`` starts
+   of seed 0, in one batch against ``ONE_BY_ONE`` (where ``Batching.min_size`` comes
+   from);
 2. the library call of ``desn compare EXPERIMENT --seeds 0 --starts N`` restricted to
    the rows batching changes: the reservoir rows (``desn``, ``desn-all``,
    ``desn-layer1``) nominally and in every robustness study (their own trainings
@@ -87,17 +88,19 @@ def main(argv=None) -> None:
         seeds = [np.random.SeedSequence([0, i, 0]) for i in range(len(starts))]
         for b in ways.values():  # compile both kernels
             runs_from(ctrl, plant, ref, starts, duration=10 * plant.h, record_every=1, seeds=seeds, batching=b)
-        loop: dict = {k: [] for k in ways}
-        for rep in range(3):
-            for name in (ways if rep % 2 == 0 else reversed(list(ways))):
-                _, wall, cpu = _timed(lambda: runs_from(ctrl, plant, ref, starts, duration=task.duration,
-                                                        record_every=task.record_every, seeds=seeds,
-                                                        batching=ways[name]))
-                loop[name].append(cpu)
-        best = {k: min(v) for k, v in loop.items()}
-        print(f"closed loop alone (runs_from, {len(starts)} starts x {round(task.duration / plant.h)} steps): "
-              f"batched {best['batched']:.2f} CPU-s, one by one {best['one by one']:.2f} CPU-s (best of 3): "
-              f"x{best['one by one'] / best['batched']:.2f}")
+        for n in sorted({2, 4, len(starts)}):  # the crossover (Batching.min_size) and the default
+            loop: dict = {k: [] for k in ways}
+            for rep in range(3):
+                for name in (ways if rep % 2 == 0 else reversed(list(ways))):
+                    batching = ways[name] if name == "one by one" else Batching(min_size=1)
+                    _, wall, cpu = _timed(lambda: runs_from(ctrl, plant, ref, starts[:n], duration=task.duration,
+                                                            record_every=task.record_every, seeds=seeds[:n],
+                                                            batching=batching))
+                    loop[name].append(cpu)
+            best = {k: min(v) for k, v in loop.items()}
+            print(f"closed loop alone (runs_from, {n} starts x {round(task.duration / plant.h)} steps): "
+                  f"batched {best['batched']:.2f} CPU-s, one by one {best['one by one']:.2f} CPU-s (best of 3): "
+                  f"x{best['one by one'] / best['batched']:.2f}", flush=True)
 
         # 2. the compare call
         controllers = None if args.full else list(RESERVOIR_ROWS)
@@ -115,11 +118,11 @@ def main(argv=None) -> None:
                 cpus[name].append(cpu)
                 tables[name] = _rows(result)
                 print(f"  repeat {rep + 1}, {name:>10}: {wall:7.1f} s wall, {cpu:7.1f} CPU-s", flush=True)
-    mb, mo = statistics.median(walls["batched"]), statistics.median(walls["one by one"])
-    cb, co = statistics.median(cpus["batched"]), statistics.median(cpus["one by one"])
+    mb, mo = min(walls["batched"]), min(walls["one by one"])  # best of: the first run loads kernels
+    cb, co = min(cpus["batched"]), min(cpus["one by one"])
     print(f"compare {args.experiment} --seeds 0 --starts {args.starts}, {what}, all studies: "
           f"batched {mb:.1f} s wall ({cb:.1f} CPU-s), one by one {mo:.1f} s wall ({co:.1f} CPU-s), "
-          f"median of {args.repeats}: x{mo / mb:.2f} wall, x{co / cb:.2f} CPU; saved {mo - mb:.1f} s")
+          f"best of {args.repeats}: x{mo / mb:.2f} wall, x{co / cb:.2f} CPU; saved {mo - mb:.1f} s")
     print(f"largest relative difference of the rows' numbers, batched against one by one: "
           f"{_largest_difference(tables['batched'], tables['one by one']):.1e}")
     print(f"load average after: {_load()}")

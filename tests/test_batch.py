@@ -95,6 +95,21 @@ def test_a_diverging_trial_stops_alone():
     assert out[0].status == out[2].status == "ok" and out[0].steps == 2000
 
 
+def test_a_diverging_trial_of_a_shared_controller_stops_alone():
+    """The one-gemm path (one controller for all trials): a start far off the attractor
+    leaves the plant's bound; its column of the product does not touch the others."""
+    L = Lorenz63(measurement_noise=0.01)
+    r = Constant(L.positive_uss().y)
+    ctrl = Deep(layers(3, (16, 8), 3, 3), 0.05)
+    starts = [initial_state(L, seed=0), initial_state(L, x0=[3500.0, 0.0, 0.0], seed=1),
+              initial_state(L, x0=[2.0, -1.0, 20.0], seed=2)]
+    out = simulate_batch(L, ctrl, r, duration=1.0, states=deepcopy(starts), record_every=2)
+    alone = [simulate(L, ctrl, r, duration=1.0, state=s, record_every=2) for s in starts]
+    assert alone[1].status == "diverged" and 3 < alone[1].steps < 1000
+    for got, ref in zip(out, alone):
+        assert_same(got, ref)
+
+
 def test_batch_errors_are_one_line():
     L = Lorenz63()
     s = [initial_state(L) for _ in range(2)]
@@ -193,3 +208,11 @@ def test_a_bad_batch_is_one_line_before_any_work():
         assert words in str(exc.value) and "\n" not in str(exc.value)
     with pytest.raises(ConfigError, match="batching = 'yes': give a toolkit.compare.Batching"):
         compare("lorenz-uss", controllers=["desn"], studies=(), batching="yes")
+
+
+def test_cli_bad_batch_is_one_line_and_exit_2(capsys, tmp_path):
+    from toolkit.cli import main
+
+    assert main(["compare", "lorenz-uss", "--batch", "0", "--out", str(tmp_path / "c")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == "desn compare: error: --batch 0: must be an integer in [1, 1000] (1: one by one)"

@@ -18,7 +18,7 @@ from .._errors import ConfigError
 from .._io import write_metadata
 from .._params import suggest
 from ..experiments import CONTROLLERS, EXPERIMENTS, check_out, get_experiment
-from ._runner import HARDWARE, STUDIES, CompareOptions, compare
+from ._runner import HARDWARE, MAX_STARTS, STUDIES, Batching, CompareOptions, compare
 
 PROG = "desn compare"
 DESCRIPTION = (
@@ -69,6 +69,9 @@ def configure_parser(parser: argparse.ArgumentParser) -> argparse.ArgumentParser
                              "give none for the nominal comparison only)")
     parser.add_argument("--robust-starts", type=int, default=None, metavar="N",
                         help="starts per seed in the robustness studies (default: --starts)")
+    parser.add_argument("--batch", type=int, default=None, metavar="B",
+                        help="a reservoir row's starts of one seed per kernel call (default "
+                             f"{Batching().size}, from {Batching().min_size} starts on; 1: one by one)")
     parser.add_argument("--Q", default=None, metavar="Q",
                         help="state weight of every model-based design: number, diagonal 'a,b,c' or rows")
     parser.add_argument("--R", default=None, metavar="R", help="input weight, same forms as --Q")
@@ -117,10 +120,13 @@ def main_compare(args: argparse.Namespace) -> int:
             horizon=args.horizon, v_max=args.v_max)
         if args.robust_starts is not None and args.robust_starts < 1:
             raise ConfigError(f"--robust-starts {args.robust_starts}: must be a positive integer")
+        if args.batch is not None and not 1 <= args.batch <= MAX_STARTS:
+            raise ConfigError(f"--batch {args.batch}: must be an integer in [1, {MAX_STARTS}] (1: one by one)")
+        batching = Batching() if args.batch is None else Batching(size=args.batch)
         log = (lambda msg: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
         result = compare(experiment, controllers=controllers, seeds=args.seeds, n_starts=args.starts,
                          options=options, studies=studies, robust_starts=args.robust_starts, log=log,
-                         progress=not args.quiet, hardware=args.hardware)
+                         progress=not args.quiet, hardware=args.hardware, batching=batching)
         paths = write_report(result, out, figures=not args.no_figures)
         write_metadata(out, wall_seconds=result.seconds, experiment=experiment.name,
                        source=experiment.source)

@@ -72,6 +72,11 @@ def simulate_batch(plant: Plant, controllers: Any, references: Any, *, duration:
         Reservoir controllers (with ``compiled_layers()``; ``None`` runs the plant
         free): one shared by all trials, or one per trial with the same layer
         sizes and ``delta``. Each may carry an ``engagement`` (the same for all).
+        A shared controller is what a batch is fast for (one ``gemm`` per layer
+        serves every trial: 1.3-2x the single-run kernel one by one from 4 trials
+        on, ``benchmarks/bench_memory.py``, ``bench_compare.py``); one controller per
+        trial runs through per-trial loops, measured 0.27x the trials one by one
+        (``benchmarks/bench_sweep.py --split lorenz-deep``): run those one by one.
     references : Reference or sequence
         One for all trials or one per trial.
     duration : float
