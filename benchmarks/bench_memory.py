@@ -83,7 +83,7 @@ def batch_rows(name, steps, overrides=None):
         tracemalloc.stop()
         with threadpool_limits(limits=1):
             best = np.inf
-            for _ in range(2 if B > 1 else 3):
+            for _ in range(3 if B >= 64 else 5):  # best of: the machine is shared
                 tic = time.process_time()
                 out = simulate_batch(plant, ctrl, ref, duration=dur, states=deepcopy(states), record_every=10)
                 best = min(best, time.process_time() - tic)
@@ -103,20 +103,26 @@ def batch_rows(name, steps, overrides=None):
             _batch.GEMM = False
             try:
                 simulate_batch(plant, ctrl, ref, duration=10 * plant.h, states=deepcopy(sts))
-                tic = time.process_time()
-                simulate_batch(plant, ctrl, ref, duration=dur, states=deepcopy(sts), record_every=10)
-                prior[B] = B / (time.process_time() - tic)
+                best = np.inf
+                for _ in range(3 if B >= 64 else 5):
+                    tic = time.process_time()
+                    simulate_batch(plant, ctrl, ref, duration=dur, states=deepcopy(sts), record_every=10)
+                    best = min(best, time.process_time() - tic)
+                prior[B] = B / best
             finally:
                 _batch.GEMM = True
     one_by_one = {}
     with threadpool_limits(limits=1):  # the same 8 trials one by one through the single-run kernel
         for tanh in (TANH_FAST, TANH_LIBM):  # this kernel, and the kernel before (the reference)
-            sts = deepcopy(states[:8])
-            simulate(plant, ctrl, ref, duration=10 * plant.h, state=deepcopy(sts[0]), tanh=tanh)
-            tic = time.process_time()
-            for st in sts:
-                simulate(plant, ctrl, ref, duration=dur, state=st, record_every=10, tanh=tanh)
-            one_by_one[tanh.name] = 8 / (time.process_time() - tic)
+            simulate(plant, ctrl, ref, duration=10 * plant.h, state=deepcopy(states[0]), tanh=tanh)
+            best = np.inf
+            for _ in range(3):
+                sts = deepcopy(states[:8])
+                tic = time.process_time()
+                for st in sts:
+                    simulate(plant, ctrl, ref, duration=dur, state=st, record_every=10, tanh=tanh)
+                best = min(best, time.process_time() - tic)
+            one_by_one[tanh.name] = 8 / best
     single, before = one_by_one["fast"], one_by_one["libm"]
     base = rows[0]["trials_per_s"]
     print(f"{name}: {steps} steps per trial, {len(ctrl.compiled_layers())} layer(s), load {os.getloadavg()[0]:.2f}; "

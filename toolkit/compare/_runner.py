@@ -237,10 +237,12 @@ class Batching:
         The most starts in one kernel call; ``1`` runs every start alone through the
         single-run kernel (:data:`ONE_BY_ONE`, the reference).
     min_size : int
-        The fewest starts worth a batch. Measured on lorenz-deep's 4 x 50 loop, one
-        core (``python benchmarks/bench_memory.py``): a batch of B starts gives 0.6x
-        (B = 2), 1.05x (4), 1.2x (5), 1.6x (8) and 2.0x (64) the trial-steps per CPU
-        second of the single-run kernel one by one.
+        The fewest starts worth a batch. Measured, one core, against the same starts
+        one by one through the single-run kernel: lorenz-uss's dESN (4 layers of 50)
+        from its attractor starts, 30,000 steps each, 0.88x (B = 2), 1.14x (4), 1.28x
+        (5) (``python benchmarks/bench_compare.py``); lorenz-deep's loop from its
+        controlled state 0.97-1.12x (2), 1.24-1.55x (4), 1.40-1.65x (5), 1.9-2.0x (8),
+        2.1-2.2x (64) (``benchmarks/bench_memory.py``, three runs at load 2.4-3.5).
     """
 
     size: int = 64

@@ -36,10 +36,12 @@ def _gemm_pack(layers: Sequence[Any], l: int, m: int) -> tuple[np.ndarray, np.nd
 
     Per layer the row-major ``(n + l) x (n + 2m + 1)`` matrix ``[[W, W_in, b], [W_out, 0, 0]]``
     (one BLAS ``gemm`` with the trials' ``[u; y; r; 1]`` gives their pre-activations,
-    bias included, and the layer's readout), then the layers' ``1 / c``. Measured on
-    lorenz-deep's 4 x 50 loop, one core (``benchmarks/bench_memory.py``): 1.2-1.5x the
-    trials per second of the earlier gemm of ``[W | W_in]`` plus a readout ``gemv`` at
-    B = 1-8, the same at B = 64.
+    bias included, and the layer's readout), then the layers' ``1 / c``; the ``tanh``
+    then runs over the layer's contiguous ``n B`` values. Measured in one run against
+    the batch kernel before (a gemm of ``[W | W_in]`` and a readout product per layer,
+    ``GEMM = False``), one core (``benchmarks/bench_memory.py``, load 3.2-3.5): 1.30x
+    (lorenz-deep) and 1.19x (mg-uss) the trials per CPU second at B = 5, 0.90x and
+    1.05x at B = 64 (the same within the machine's noise).
     """
     mats = []
     for lay in layers:
@@ -73,10 +75,11 @@ def simulate_batch(plant: Plant, controllers: Any, references: Any, *, duration:
         free): one shared by all trials, or one per trial with the same layer
         sizes and ``delta``. Each may carry an ``engagement`` (the same for all).
         A shared controller is what a batch is fast for (one ``gemm`` per layer
-        serves every trial: 1.3-2x the single-run kernel one by one from 4 trials
-        on, ``benchmarks/bench_memory.py``, ``bench_compare.py``); one controller per
-        trial runs through per-trial loops, measured 0.27x the trials one by one
-        (``benchmarks/bench_sweep.py --split lorenz-deep``): run those one by one.
+        serves every trial: 1.1-1.6x the single-run kernel one by one at 4-5
+        trials, about 2x at 8-64 on lorenz-deep, ``benchmarks/bench_memory.py`` and
+        ``bench_compare.py``); one controller per trial runs through per-trial loops,
+        measured 0.23-0.27x the trials one by one (``benchmarks/bench_sweep.py
+        --split lorenz-deep``): run those one by one.
     references : Reference or sequence
         One for all trials or one per trial.
     duration : float

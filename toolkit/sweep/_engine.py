@@ -44,6 +44,15 @@ def preset_trial(preset: str, *, seed: np.random.SeedSequence,
     -------
     dict
         The :class:`~toolkit.experiments.RunResult` as its ``result.json`` dict.
+
+    Notes
+    -----
+    Each trial runs alone (one process runs several only through ``workers``): a
+    trial trains its own controller, so trials share no weights for a batched kernel
+    (:func:`toolkit.sim.simulate_batch`) to reuse. Measured on ``lorenz-deep``
+    (``python benchmarks/bench_sweep.py --split lorenz-deep``, one core): 66-69 % of a
+    trial is its training phases, and its control phases advanced as one batch of
+    per-trial controllers take about 4x the CPU time of the same phases one by one.
     """
     from toolkit.experiments import get_experiment, run
 
