@@ -31,6 +31,8 @@ CHUNK_BATCH = 1024  # steps per kernel call: bounds the per-chunk reference/nois
 #: a shared controller's products as one gemm per layer (False: the batch kernel before,
 #: a gemm of [W | W_in] and a readout product per layer; benchmarks/bench_memory.py's reference)
 GEMM = True
+
+
 def _gemm_pack(layers: Sequence[Any], l: int, m: int) -> tuple[np.ndarray, np.ndarray]:
     """The kernel's ``G`` and ``goffs`` for one controller shared by a batch.
 
@@ -48,7 +50,8 @@ def _gemm_pack(layers: Sequence[Any], l: int, m: int) -> tuple[np.ndarray, np.nd
         n = lay.W.shape[0]
         M = np.zeros((n + l, n + 2 * m + 1))
         M[:n, :n], M[:n, n:n + 2 * m], M[:n, -1] = lay.W, lay.W_in, lay.b
-        M[n:, :n] = np.asarray(lay.W_out_, float).reshape(l, n)
+        w = getattr(lay, "W_out_", None)  # as _Layers.build: a layer without a readout applies none
+        M[n:, :n] = np.asarray(w, float).reshape(l, n) if w is not None else 0.0
         mats.append(M.ravel())
     offs = np.concatenate([[0], np.cumsum([M.size for M in mats])]).astype(np.int64)
     return np.ascontiguousarray(np.concatenate(mats + [np.array([1.0 / lay.c for lay in layers])])), offs
