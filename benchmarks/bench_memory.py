@@ -4,11 +4,12 @@ Run: ``python benchmarks/bench_memory.py`` (``--batch-only`` skips the training 
 
 Batched trials (``simulate_batch``): B runs of ``lorenz-deep``'s 4-layer control loop
 and of ``mg-uss``'s loop, from the trained controller's final state (x perturbed,
-each trial its own noise seed), for B = 1, 8, 64: the memory per trial (the peak of
+each trial its own noise seed), for B = 1, 2, 4, 5, 8, 64: the memory per trial (the peak of
 NumPy's allocations during the call, ``tracemalloc``, over B: records, per-chunk
 reference and noise arrays, states; the kernel's own buffers are allocated once per
 call and listed from their sizes) and trials per CPU second (one core, one BLAS
-thread) against B = 1, all in this run.
+thread) against B = 1 and against the same trials one by one through the single-run
+kernel (the crossover sets ``toolkit.compare.Batching.min_size``), all in this run.
 
 Training: Each configuration runs in a fresh
 subprocess that imports the toolkit, warms the compiled kernel, then trains one
@@ -57,7 +58,7 @@ def measure(T: float) -> dict:
 
 
 def batch_rows(name, steps, overrides=None):
-    """Per-trial memory and trials per CPU second of one preset's loop for B = 1, 8, 64."""
+    """Per-trial memory and trials per CPU second of one preset's loop for B = 1 to 64."""
     from threadpoolctl import threadpool_limits
 
     from toolkit.experiments import get_experiment, prepare
@@ -68,7 +69,7 @@ def batch_rows(name, steps, overrides=None):
     start = ctrl.history_.final_state
     dur = steps * plant.h
     rows = []
-    for B in (1, 8, 64):
+    for B in (1, 2, 4, 5, 8, 64):  # 5: desn compare's default starts
         states = []
         for b in range(B):
             ss = np.random.SeedSequence(100 + b).spawn(2)
@@ -82,7 +83,7 @@ def batch_rows(name, steps, overrides=None):
         tracemalloc.stop()
         with threadpool_limits(limits=1):
             best = np.inf
-            for _ in range(2 if B > 1 else 3):
+            for _ in range(3 if B >= 64 else 5):  # best of: the machine is shared
                 tic = time.process_time()
                 out = simulate_batch(plant, ctrl, ref, duration=dur, states=deepcopy(states), record_every=10)
                 best = min(best, time.process_time() - tic)
@@ -93,15 +94,35 @@ def batch_rows(name, steps, overrides=None):
         # u (5 NU), v, y, the layer outputs, the product's pre-activation and input
         kernel_bytes = 8 * (8 * nx + 5 * NU + l + m + len(sizes) * l + 2 * max(sizes) + 2 * m)
         rows.append(dict(B=B, per_trial=peak / B, kernel=kernel_bytes, trials_per_s=B / best, ok=ok))
+    prior = {}  # the batch kernel before one gemm per layer (B = 5, 64; the last row's starts)
+    from toolkit.sim import _batch
+
+    with threadpool_limits(limits=1):
+        for B in (5, 64):
+            sts = states[:B]
+            _batch.GEMM = False
+            try:
+                simulate_batch(plant, ctrl, ref, duration=10 * plant.h, states=deepcopy(sts))
+                best = np.inf
+                for _ in range(3 if B >= 64 else 5):
+                    tic = time.process_time()
+                    simulate_batch(plant, ctrl, ref, duration=dur, states=deepcopy(sts), record_every=10)
+                    best = min(best, time.process_time() - tic)
+                prior[B] = B / best
+            finally:
+                _batch.GEMM = True
     one_by_one = {}
     with threadpool_limits(limits=1):  # the same 8 trials one by one through the single-run kernel
         for tanh in (TANH_FAST, TANH_LIBM):  # this kernel, and the kernel before (the reference)
-            sts = deepcopy(states[:8])
-            simulate(plant, ctrl, ref, duration=10 * plant.h, state=deepcopy(sts[0]), tanh=tanh)
-            tic = time.process_time()
-            for st in sts:
-                simulate(plant, ctrl, ref, duration=dur, state=st, record_every=10, tanh=tanh)
-            one_by_one[tanh.name] = 8 / (time.process_time() - tic)
+            simulate(plant, ctrl, ref, duration=10 * plant.h, state=deepcopy(states[0]), tanh=tanh)
+            best = np.inf
+            for _ in range(3):
+                sts = deepcopy(states[:8])
+                tic = time.process_time()
+                for st in sts:
+                    simulate(plant, ctrl, ref, duration=dur, state=st, record_every=10, tanh=tanh)
+                best = min(best, time.process_time() - tic)
+            one_by_one[tanh.name] = 8 / best
     single, before = one_by_one["fast"], one_by_one["libm"]
     base = rows[0]["trials_per_s"]
     print(f"{name}: {steps} steps per trial, {len(ctrl.compiled_layers())} layer(s), load {os.getloadavg()[0]:.2f}; "
@@ -112,6 +133,10 @@ def batch_rows(name, steps, overrides=None):
               f"of kernel buffers), {r['trials_per_s']:8.2f} trials per CPU second = "
               f"{r['trials_per_s'] / base:5.2f}x B = 1, {r['trials_per_s'] / single:5.2f}x one by one, "
               f"{r['trials_per_s'] / before:5.2f}x the kernel before ({r['ok']}/{r['B']} ok)")
+    for B, rate in prior.items():
+        now = next(r["trials_per_s"] for r in rows if r["B"] == B)
+        print(f"  B = {B:>2}, the batch kernel before (gemm of [W | W_in] + readout product per layer): "
+              f"{rate:8.2f} trials per CPU second; one gemm per layer: {now / rate:5.2f}x that")
     return rows
 
 

@@ -28,6 +28,33 @@ if TYPE_CHECKING:
     from ..plants import Plant
 
 CHUNK_BATCH = 1024  # steps per kernel call: bounds the per-chunk reference/noise arrays
+#: a shared controller's products as one gemm per layer (False: the batch kernel before,
+#: a gemm of [W | W_in] and a readout product per layer; benchmarks/bench_memory.py's reference)
+GEMM = True
+
+
+def _gemm_pack(layers: Sequence[Any], l: int, m: int) -> tuple[np.ndarray, np.ndarray]:
+    """The kernel's ``G`` and ``goffs`` for one controller shared by a batch.
+
+    Per layer the row-major ``(n + l) x (n + 2m + 1)`` matrix ``[[W, W_in, b], [W_out, 0, 0]]``
+    (one BLAS ``gemm`` with the trials' ``[u; y; r; 1]`` gives their pre-activations,
+    bias included, and the layer's readout), then the layers' ``1 / c``; the ``tanh``
+    then runs over the layer's contiguous ``n B`` values. Measured in one run against
+    the batch kernel before (a gemm of ``[W | W_in]`` and a readout product per layer,
+    ``GEMM = False``), one core (``benchmarks/bench_memory.py``, load 3.2-3.5): 1.30x
+    (lorenz-deep) and 1.19x (mg-uss) the trials per CPU second at B = 5, 0.90x and
+    1.05x at B = 64 (the same within the machine's noise).
+    """
+    mats = []
+    for lay in layers:
+        n = lay.W.shape[0]
+        M = np.zeros((n + l, n + 2 * m + 1))
+        M[:n, :n], M[:n, n:n + 2 * m], M[:n, -1] = lay.W, lay.W_in, lay.b
+        w = getattr(lay, "W_out_", None)  # as _Layers.build: a layer without a readout applies none
+        M[n:, :n] = np.asarray(w, float).reshape(l, n) if w is not None else 0.0
+        mats.append(M.ravel())
+    offs = np.concatenate([[0], np.cumsum([M.size for M in mats])]).astype(np.int64)
+    return np.ascontiguousarray(np.concatenate(mats + [np.array([1.0 / lay.c for lay in layers])])), offs
 
 
 def _normalised(state: LoopState, D: int) -> LoopState:
@@ -50,6 +77,12 @@ def simulate_batch(plant: Plant, controllers: Any, references: Any, *, duration:
         Reservoir controllers (with ``compiled_layers()``; ``None`` runs the plant
         free): one shared by all trials, or one per trial with the same layer
         sizes and ``delta``. Each may carry an ``engagement`` (the same for all).
+        A shared controller is what a batch is fast for (one ``gemm`` per layer
+        serves every trial: 1.1-1.6x the single-run kernel one by one at 4-5
+        trials, about 2x at 8-64 on lorenz-deep, ``benchmarks/bench_memory.py`` and
+        ``bench_compare.py``); one controller per trial runs through per-trial loops,
+        measured 0.23-0.27x the trials one by one (``benchmarks/bench_sweep.py
+        --split lorenz-deep``): run those one by one.
     references : Reference or sequence
         One for all trials or one per trial.
     duration : float
@@ -111,6 +144,16 @@ def simulate_batch(plant: Plant, controllers: Any, references: Any, *, duration:
     refs = [as_reference(r, m) if r is not None else None for r in refs]
     d = max(steps_of(delta, h, "delta"), 1)
     D = int(round(plant.delay / h))
+    sizes_l = next(iter(sizes))
+    for i, s in enumerate(states):  # a state of another plant or controller: one line, before any work
+        check(np.shape(s.x) == (nx,), f"states[{i}]: x has shape {np.shape(s.x)}; the plant has {nx} states")
+        check(np.shape(s.hx) == (D + 1, nx) or D == 0,
+              f"states[{i}]: a delay history of shape {np.shape(s.hx)}; the plant's delay needs {(D + 1, nx)}")
+        check(np.ndim(s.hy) == 2 and np.shape(s.hy)[1] == m,
+              f"states[{i}]: an output history of shape {np.shape(s.hy)}; the plant has {m} outputs")
+        got = tuple(len(q) for q in s.u[:len(sizes_l)])
+        check(got == sizes_l[:len(got)],
+              f"states[{i}]: reservoir states of sizes {got}; the controller's layers have {sizes_l}")
     states = [_normalised(_ensure_history(s.copy(), d), D) for s in states]
     hy_len = {s.hy.shape[0] for s in states}
     if len(hy_len) > 1:  # grow every output ring to the longest
@@ -126,6 +169,8 @@ def simulate_batch(plant: Plant, controllers: Any, references: Any, *, duration:
     inv_c = stack("inv_c")
     L = len(pk.sizes)
     NU = int(pk.offs[-1])
+    gemm = bool(L) and shared and GEMM  # one gemm per layer for all trials: see _gemm_pack
+    G, goffs = _gemm_pack(layer_sets[0], l, m) if gemm else (np.zeros(1), pk.aoffs)
     u = np.zeros((NU, B))
     for b, s in enumerate(states):
         parts = list(s.u[:L]) + [np.zeros(n) for n in pk.sizes[len(s.u[:L]):]]
@@ -184,7 +229,7 @@ def simulate_batch(plant: Plant, controllers: Any, references: Any, *, duration:
             tic = time.perf_counter()
             hx_pos, hy_pos = kernel(
                 x, hx, hx_pos, hy, hy_pos, u, plant.p, pk.offs, pk.aoffs, pk.oofs, Wa, bias, inv_c, Wout,
-                n, h, plant.bound, r_half[: 2 * n + 1], noise_y[: n + 1], noise_x[:n], r_now[:n],
+                gemm, goffs, G, n, h, plant.bound, r_half[: 2 * n + 1], noise_y[: n + 1], noise_x[:n], r_now[:n],
                 gate_radius, gate_steps, latch, alive, status, k, record_every, rec_x, rec_y, rec_v, rec_vl)
             wall += time.perf_counter() - tic
             noise_cur = noise_y[n].copy()
