@@ -68,9 +68,9 @@ def test_ngrc_logic_equals_the_fixed_point_evaluation(circuit, fmt, codes_range,
     assert np.ptp(u) > 0
     if fmt.word_bits == 8:
         assert overs[-1] > 0  # the narrow formats do overflow, and count alike
-    # one multiplier: 3m scale products, one per monomial, one per law column
-    assert design.multiplies == 3 * 2 + len(fx.exponents) + fx.G.size
-    assert trace.cycles_per_eval == len(design.program) + 1
+    # one multiplier: 3m scale products, one per monomial, one per law column, the DAC map
+    assert design.multiplies == 3 * 2 + len(fx.exponents) + fx.G.size + fx.n_inputs  # + the DAC map
+    assert trace.cycles_per_eval == len(design.program) + 2  # three stages
 
 
 def test_ngrc_logic_in_closed_loop_with_the_circuit_equals_the_emulator(circuit):

@@ -11,14 +11,15 @@
 ``z`` (``3m`` products with ``sigma``), ``taps`` (the ring of measurement words shifts,
 or fills on the first evaluation), ``mono`` (one product per monomial, in degree order),
 ``law`` (``l x (n_features + 2m)`` products summed exactly into one wide accumulator),
-``dac`` (the output word to its DAC code, :class:`~toolkit.hardware.hdl.DacMap`) and
-``nop`` (a bubble where a step would read the result of the step just before it).
+``dac`` (the output word times the DAC map's ``K``, :class:`~toolkit.hardware.hdl.DacMap`)
+and ``nop`` (a bubble where a step would read a result not yet written).
 
-The unit is a two-stage pipeline: stage 1 of step ``t`` registers its two operands
-(a multiplexer over the words, selected by the step), stage 2 (the next cycle) forms the
-product and writes the step's destination; so a step's operands may not come from the
-step right before it, which the program checks and pads with ``nop``. An evaluation
-takes ``len(program) + 1`` clock cycles from ``start`` to ``done``.
+The unit is a three-stage pipeline: stage 1 of step ``t`` registers its two operands
+(a multiplexer over the words, selected by the step), stage 2 (the next cycle) the
+exact product, stage 3 writes the step's destination; so a step's operands may not come
+from either of the two steps before it, which the program checks and pads with ``nop``.
+An evaluation takes ``len(program) + PIPELINE - 1`` clock cycles from ``start`` to
+``done``.
 
 Ports of the generated module (:mod:`toolkit.hardware.hdl._ngrc_rtl`): ``adc_code[m]``
 (held ADC codes), ``ref_word[2m]`` (``r(t + dt)`` then ``r(t)``, state-format words),
@@ -72,6 +73,10 @@ class NGRCStep:
     last: bool = False
 
 
+#: stages of the multiply-accumulate unit (operands, product, destination)
+PIPELINE = 3
+
+
 def _program(ngrc: FixedPointNGRC) -> tuple[NGRCStep, ...]:
     """The static program, with ``nop`` where a step would read the previous step's result."""
     m, l = ngrc.n_outputs, ngrc.n_inputs
@@ -98,13 +103,13 @@ def _program(ngrc: FixedPointNGRC) -> tuple[NGRCStep, ...]:
                 reads = {("z", m + j - n_feat)}
             wanted.append((NGRCStep("law", j, i, j == 0, j == cols - 1), reads,
                            {("u", i)} if j == cols - 1 else set()))
-        wanted.append((NGRCStep("dac", i), {("u", i)}, {("code", i)}))
+        wanted.append((NGRCStep("dac", i), {("u", i)}, {("code", i)}))  # u x K on the multiplier
     prog: list[NGRCStep] = []
     written_at: dict[Any, int] = {}  # register -> the step index that writes it
     for step, reads, writes in wanted:
-        # a result written by step t' is visible to stage 1 from step t' + 2 on (the
-        # "taps" and "dac" steps read in stage 2: from t' + 1 on)
-        gap = 1 if step.kind in ("taps", "dac") else 2
+        # a result written (in the last stage) by step t' is visible to stage 1 from step
+        # t' + PIPELINE on; the "taps" step reads in the last stage: from t' + 1 on
+        gap = 1 if step.kind == "taps" else PIPELINE
         while any(r in written_at and len(prog) < written_at[r] + gap for r in reads):
             prog.append(NGRCStep("nop"))
         for w in writes:
@@ -146,13 +151,14 @@ class NGRCDesign:
 
     @property
     def cycles_per_eval(self) -> int:
-        """Clock cycles from ``start`` to ``done``: one per step plus the last stage 2."""
-        return len(self.program) + 1
+        """Clock cycles from ``start`` to ``done``: one per step, then the last step's
+        remaining stages."""
+        return len(self.program) + PIPELINE - 1
 
     @property
     def multiplies(self) -> int:
         """Products per evaluation (the steps that use the multiplier)."""
-        return sum(s.kind in ("z", "mono", "law") for s in self.program)
+        return sum(s.kind in ("z", "mono", "law", "dac") for s in self.program)
 
     def elaboratable(self) -> Any:
         """The Amaranth module (needs the ``fpga`` extra).

@@ -6,12 +6,13 @@ One multiply-accumulate unit runs the design's static program (see
 :mod:`toolkit.hardware.hdl._ngrc`)::
 
     stage 1 (step t)     opA, opB <- the step's operands (a multiplexer keyed by t)
-    stage 2 (step t, +1) prod = opA * opB (exact); the step's destination <- f(prod):
+    stage 2 (step t, +1) prod <- opA * opB (exact, registered)
+    stage 3 (step t, +2) the step's destination <- f(prod):
         z      z[j]    <- fit(round(prod >> fw))           (+ the ADC code's overflow flag)
         mono   mono[j] <- fit(round(prod >> fs))
         law    acc     <- (first ? 0 : acc) + prod; last: u[i] <- clip(fit(round(acc >> shift)))
         taps   the tap ring shifts (or fills, on the first evaluation) with z[0 .. m)
-        dac    code[i] <- clip(floor((u[i] K + C) >> S)) + corrections   (the DAC map)
+        dac    code[i] <- clip(floor((prod + C) >> S)) + corrections    (prod = u[i] K)
 
 Rounding and saturation are those of the formats (the same helpers as the dESN's
 logic, :mod:`toolkit.hardware.hdl._rtl`); overflow events are counted.
@@ -96,21 +97,22 @@ class NGRCTick(Elaboratable):
         feats = (([Const(1 << fs, signed(W + 1))] if ng.constant else []) + lin + mono + z[m:])
         u = self.u_word
 
-        ab = max(W, wf.word_bits) + 1
-        opA, opB = Signal(signed(ab)), Signal(signed(ab))
-        prod = Signal(signed(2 * ab))
-        mod.d.comb += prod.eq(opA * opB)
+        a_bits = max(W, of.word_bits) + 1
+        b_bits = max(wf.word_bits, d.dac.K.bit_length()) + 1
+        opA, opB = Signal(signed(a_bits)), Signal(signed(b_bits))
+        prod = Signal(signed(a_bits + b_bits))
         lo_acc, hi_acc = _law_range(ng)
         acc = Signal(signed(_bits_signed(lo_acc, hi_acc) + 1))
 
         prog = d.program
         pc = Signal(range(len(prog) + 1))
         busy = Signal()
-        s2_valid = Signal()
-        s2_pc = Signal(range(len(prog)))
+        s2_valid, s3_valid = Signal(), Signal()
+        s2_pc, s3_pc = Signal(range(len(prog))), Signal(range(len(prog)))
         events = Signal(8)
         mod.d.comb += events.eq(0)
-        mod.d.sync += [self.done.eq(0), s2_valid.eq(0)]
+        mod.d.sync += [self.done.eq(0), s2_valid.eq(0), s3_valid.eq(s2_valid), s3_pc.eq(s2_pc),
+                       prod.eq(opA * opB)]  # stage 2: the registered product
         mod.d.sync += self.overflows.eq(self.overflows + events)
 
         with mod.If(self.start & ~busy):
@@ -123,13 +125,13 @@ class NGRCTick(Elaboratable):
                 with mod.Switch(pc):  # stage 1: the operands
                     for t, st in enumerate(prog):
                         with mod.Case(t):
-                            a, b = _operands(st, ng, in_word, lin, mono, feats)
+                            a, b = _operands(st, ng, in_word, lin, mono, feats, u, d.dac.K)
                             if a is not None:
                                 mod.d.sync += [opA.eq(a), opB.eq(b)]
 
         shift_o = wf.frac_bits + sf.frac_bits - of.frac_bits
-        with mod.If(s2_valid):
-            with mod.Switch(s2_pc):  # stage 2: the destination
+        with mod.If(s3_valid):
+            with mod.Switch(s3_pc):  # stage 3: the destination
                 for t, st in enumerate(prog):
                     with mod.Case(t):
                         if st.kind == "z":
@@ -161,13 +163,14 @@ class NGRCTick(Elaboratable):
                                 mod.d.sync += u[st.row].eq(w)
                                 mod.d.comb += events.eq(o)
                         elif st.kind == "dac":
-                            mod.d.sync += self.dac_code[st.index].eq(_dac_code(mod, d.dac, u[st.index], t))
+                            mod.d.sync += self.dac_code[st.index].eq(_dac_code(mod, d.dac, prod, u[st.index], t))
                         if t == len(prog) - 1:
                             mod.d.sync += self.done.eq(1)
         return mod
 
 
-def _operands(st: Any, ng: Any, in_word: list, lin: list, mono: list, feats: list) -> tuple[Any, Any]:
+def _operands(st: Any, ng: Any, in_word: list, lin: list, mono: list, feats: list, u: list,
+              dac_k: int) -> tuple[Any, Any]:
     """The two multiplier operands of a step (``(None, None)``: the step multiplies nothing)."""
     if st.kind == "z":
         return in_word[st.index], Const(ng.scale, signed(ng.weight_fmt.word_bits + 1))
@@ -176,6 +179,8 @@ def _operands(st: Any, ng: Any, in_word: list, lin: list, mono: list, feats: lis
         return (lin[-1 - pre] if pre < 0 else mono[pre]), lin[last]
     if st.kind == "law":
         return feats[st.index], Const(int(ng.G[st.row, st.index]), signed(ng.weight_fmt.word_bits + 1))
+    if st.kind == "dac":
+        return u[st.index], Const(dac_k, signed(dac_k.bit_length() + 1))
     return None, None
 
 
@@ -186,10 +191,11 @@ def _law_range(ng: Any) -> tuple[int, int]:
     return -bound, bound
 
 
-def _dac_code(mod: Module, dmap: Any, v: Any, t: int) -> Any:
-    """The DAC map of :class:`~toolkit.hardware.hdl.DacMap` on the output word ``v``."""
-    raw = Signal(signed(len(v) + dmap.K.bit_length() + 2 + max(dmap.C.bit_length(), 1)), name=f"dac_raw{t}")
-    mod.d.comb += raw.eq((v * dmap.K + dmap.C) >> dmap.S)
+def _dac_code(mod: Module, dmap: Any, vk: Any, v: Any, t: int) -> Any:
+    """The DAC map of :class:`~toolkit.hardware.hdl.DacMap` of the output word ``v``, given
+    the product ``vk = v K``."""
+    raw = Signal(signed(len(vk) + 2 + max(dmap.C.bit_length(), 1)), name=f"dac_raw{t}")
+    mod.d.comb += raw.eq((vk + dmap.C) >> dmap.S)
     code = Signal(signed(dmap.bits + 2), name=f"dac_clip{t}")
     mod.d.comb += code.eq(Mux(raw < 0, 0, Mux(raw > dmap.top, dmap.top, raw)))
     out = code
