@@ -311,12 +311,19 @@ def _quick_circuit(**changes):
 
 def test_the_circuit_uss_margin_column_agrees_with_simulation():
     """circuit-uss (V1, V2 measured, v1 actuated): the sampled rows get a margin and agree
-    with the simulation check; ETDAS, which does not hold the USS, is unstable there."""
+    with the simulation check, on both sides: ETDAS with its designed gain is stable there,
+    the same feedback with the wrong sign (-1e-3 A/V) unstable."""
     result = compare(_quick_circuit(), controllers=["lqg", "ngrc", "etdas", "lqr-oracle"], n_starts=1,
                      studies=())
     _margins_agree(result, every_row=True)
     rows = {r.controller: r for r in result.rows}
-    assert rows["etdas"].margin > 1 and rows["lqg"].margin < 1
+    assert rows["etdas"].margin < 1 and rows["lqg"].margin < 1
+    task = _quick_circuit()
+    wrong = dict(task.compare.design, etdas=dict(task.compare.design["etdas"], K=[[-1e-3, 0.0]]))
+    bad = compare(task.replace(compare=task.compare.replace(design=wrong)), controllers=["etdas"], n_starts=1,
+                  studies=())
+    _margins_agree(bad, every_row=True)
+    assert bad.rows[0].margin > 1
 
 
 @pytest.mark.slow

@@ -682,6 +682,12 @@ def _track_reference(plant: DoubleScroll) -> PeriodicTable:
                               amplitude=s["track_amplitude"])
 
 
+#: delayed feedback on V1 for the circuit's USS: the gain from the sampled linearisation's
+#: spectral radius (0.9945 per 1 us sample at K = +3e-3 A/V, T = 20 us; -1e-3 A/V gave 1.03,
+#: unstable), switched on within 50 mV of the reference (4 of 5 attractor starts held, seed 0)
+CIRCUIT_ETDAS = dict(K=[[3e-3, 0.0]], T=20e-6, R_e=0.0, dt=1e-6, switch_on="near", radius=0.05)
+
+
 def _compare_settings(reference_moves: bool, duration: float, window: float) -> CompareSettings:
     from ..analysis import CIRCUIT_DESIGN
     from ._comparison import CompareSettings
@@ -689,7 +695,7 @@ def _compare_settings(reference_moves: bool, duration: float, window: float) -> 
     design = dict(CIRCUIT_DESIGN, nonlinear_prediction=reference_moves, ngrc=_ngrc_design(),
                   state_path=circuit_state_path, oracle_sensor_gain=(1.0, 1.0, 1e3),
                   margin_scale=(1.0, 1.0, 1e-3),  # V, V, mA: the current is ~1e-3 of the volts
-                  etdas=dict(K=[[-1e-3, 0.0]], T=20e-6, R_e=0.0, dt=1e-6, switch_on="immediate"))
+                  etdas=CIRCUIT_ETDAS)
     return CompareSettings(
         duration=duration, window=window, success_tol=30e-3, transient=200e-6, span=2000e-6,
         record_every=10,
