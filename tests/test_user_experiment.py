@@ -92,3 +92,17 @@ def test_the_hardware_study_takes_a_users_circuit_experiment(tmp_path):
     assert "error" not in point, point
     assert point["status"] == "ok" and point["layers"][0]["n_periods"] == 1
     assert 13e-3 < point["layers"][0]["control_rmse_mean"] < 0.5  # above the noise floor
+
+
+def test_a_noisy_plant_of_ones_own_gives_the_same_numbers_for_the_same_seed():
+    # the uncontrolled run's noise is a fixed stream of the run's seed (it used to draw
+    # fresh entropy, so a noisy plant's uncontrolled error and verdict changed run to run)
+    from toolkit.experiments import load_experiment, run
+
+    exp = load_experiment(REF)
+    noisy = exp.replace(plant=lambda: exp.plant().replace(measurement_noise=0.05))
+    short = {"T_train": 40.0, "layers": 1}
+    a, b, c = (run(noisy, seed=s, overrides=short, figures=False) for s in (0, 0, 1))
+    assert a.uncontrolled_error == b.uncontrolled_error
+    assert a.layers[0].control_error == b.layers[0].control_error
+    assert c.uncontrolled_error != a.uncontrolled_error  # another seed, another noise stream

@@ -41,6 +41,17 @@ def uncontrolled_error(plant: Plant, reference: Reference, *, duration: float,
     return control_error(free.window(free.final_state.t - duration))
 
 
+#: spawn-key entry of the uncontrolled run's noise stream: far above the children the
+#: training draws, so both streams are fixed by the run's seed and independent
+_FREE_RUN_KEY = 2**31
+
+
+def _free_run_seed(seed: np.random.SeedSequence) -> np.random.SeedSequence:
+    """The uncontrolled run's noise stream, a fixed child of the run's noise seed."""
+    return np.random.SeedSequence(seed.entropy, spawn_key=(*seed.spawn_key, _FREE_RUN_KEY),
+                                  pool_size=seed.pool_size)
+
+
 def seed_repr(seed: int | np.random.SeedSequence) -> int | dict[str, Any]:
     """A seed as JSON: an int as is, a ``SeedSequence`` as its entropy and spawn key.
 
@@ -182,7 +193,7 @@ def run(experiment: Experiment, *, seed: int | np.random.SeedSequence = 0,
              final_control_time=pr.final_control_time)
     hist = ctrl.history_
     layers = [LayerResult.from_row(r) for r in ctrl.report_]
-    uncontrolled = uncontrolled_error(plant, reference, duration=pr.window)
+    uncontrolled = uncontrolled_error(plant, reference, duration=pr.window, seed=_free_run_seed(noise_seed))
     final = layers[-1].control_error if layers else None
     controlled, warnings = controlled_verdict(ctrl.status_, final, uncontrolled,
                                               v_max=layers[-1].control_max if layers else None,
