@@ -45,17 +45,18 @@ def _python_words(fx, hw, codes, refs):
     return np.array(us), np.array(overs)
 
 
-@pytest.mark.parametrize("fmt, codes_range, refs_range", [
-    (QFormat(32, 24), (1500, 2600), 0.7),                               # the paper's words
-    (QFormat(8, 5), (0, 4095), 3.0),                                    # saturating features
-    (QFormat(8, 5, rounding="floor", overflow="wrap"), (0, 4095), 3.0),
-    (QFormat(12, 6, rounding="zero"), (0, 4095), 3.0),
+@pytest.mark.parametrize("fmt, codes_range, refs_range, lanes", [
+    (QFormat(32, 24), (1500, 2600), 0.7, 1),                            # the paper's words
+    (QFormat(32, 24), (1500, 2600), 0.7, 2),
+    (QFormat(8, 5), (0, 4095), 3.0, 3),                                 # saturating features
+    (QFormat(8, 5, rounding="floor", overflow="wrap"), (0, 4095), 3.0, 2),
+    (QFormat(12, 6, rounding="zero"), (0, 4095), 3.0, 1),
 ])
-def test_ngrc_logic_equals_the_fixed_point_evaluation(circuit, fmt, codes_range, refs_range):
+def test_ngrc_logic_equals_the_fixed_point_evaluation(circuit, fmt, codes_range, refs_range, lanes):
     _, _, _, ctrl = circuit
     fx = FixedPointNGRC.from_controller(ctrl, state_fmt=fmt)
     hw = PAPER_BOARD.hardware_model(fx).replace(solve_time=1e-6)
-    design = build_ngrc_design(fx, hw)
+    design = build_ngrc_design(fx, hw, lanes=lanes)
     rng = np.random.default_rng(0)
     T = 30
     codes = rng.integers(*codes_range, (T, 2))
@@ -68,9 +69,12 @@ def test_ngrc_logic_equals_the_fixed_point_evaluation(circuit, fmt, codes_range,
     assert np.ptp(u) > 0
     if fmt.word_bits == 8:
         assert overs[-1] > 0  # the narrow formats do overflow, and count alike
-    # one multiplier: 3m scale products, one per monomial, one per law column, the DAC map
-    assert design.multiplies == 3 * 2 + len(fx.exponents) + fx.G.size + fx.n_inputs  # + the DAC map
+    # 3m scale products, one per monomial, one per law column, the DAC map, over the lanes
+    assert design.multiplies == 3 * 2 + len(fx.exponents) + fx.G.size + fx.n_inputs
     assert trace.cycles_per_eval == len(design.program) + 2  # three stages
+    assert all(len(b) <= lanes and len({s.lane for s in b}) == len(b) for b in design.program)
+    if lanes > 1:  # more lanes, fewer cycles
+        assert design.cycles_per_eval < build_ngrc_design(fx, hw).cycles_per_eval
 
 
 def test_ngrc_logic_in_closed_loop_with_the_circuit_equals_the_emulator(circuit):
@@ -78,7 +82,7 @@ def test_ngrc_logic_in_closed_loop_with_the_circuit_equals_the_emulator(circuit)
     fx = FixedPointNGRC.from_controller(ctrl)
     noise = noise_sigma(13.1e-3, PAPER_BOARD.adc())
     hw = PAPER_BOARD.hardware_model(fx, noise_rms=noise).replace(solve_time=1e-6)
-    res = cosimulate_ngrc(build_ngrc_design(fx, hw), hw, plant, ref, ticks=1000, x0=uss.x, seed=0)
+    res = cosimulate_ngrc(build_ngrc_design(fx, hw, lanes=2), hw, plant, ref, ticks=1000, x0=uss.x, seed=0)
     assert res.identical and res.evaluations == 1000
     assert np.ptp(res.dac_rtl) > 10  # the logic acts: its codes move with the noise
     # and it holds the USS through the ADCs (the task's RMSE sits near the noise floor)
@@ -94,6 +98,8 @@ def test_ngrc_design_refuses_what_it_cannot_build(circuit):
     wide = FixedPointNGRC.from_controller(ctrl, state_fmt=QFormat(40, 30))
     with pytest.raises(ConfigError, match="at most 32 bits"):
         build_ngrc_design(wide)
+    with pytest.raises(ConfigError, match="lanes = 0"):
+        build_ngrc_design(fx, lanes=0)
     design = build_ngrc_design(fx)
     with pytest.raises(ConfigError, match=r"shape \(T, 2\)"):
         simulate_ngrc_rtl(design, np.zeros((3, 3), int), np.zeros((3, 4), int))

@@ -1,4 +1,4 @@
-"""The NG-RC evaluation as logic: one multiplier, a static program, bit for bit the fixed point.
+"""The NG-RC evaluation as logic: multiply-accumulate lanes, a static program, bit for bit.
 
 :class:`~toolkit.hardware.FixedPointNGRC` evaluates (its module docstring)::
 
@@ -7,19 +7,20 @@
     mono = fit(round(prefix * lin_j >> fs))                    one product per monomial
     u    = clip(fit(round(G [1, lin, mono, z_r] >> shift)), -u_max, u_max)
 
-:class:`NGRCDesign` turns that into a *program* of steps for one multiply-accumulate unit:
-``z`` (``3m`` products with ``sigma``), ``taps`` (the ring of measurement words shifts,
-or fills on the first evaluation), ``mono`` (one product per monomial, in degree order),
-``law`` (``l x (n_features + 2m)`` products summed exactly into one wide accumulator),
-``dac`` (the output word times the DAC map's ``K``, :class:`~toolkit.hardware.hdl.DacMap`)
-and ``nop`` (a bubble where a step would read a result not yet written).
+:class:`NGRCDesign` turns that into a *program* of steps for ``lanes``
+multiply-accumulate units: ``z`` (``3m`` products with ``sigma``), ``taps`` (the ring of
+measurement words shifts, or fills on the first evaluation), ``mono`` (one product per
+monomial, in degree order), ``law`` (``l x (n_features + 2m)`` products, column ``j`` on
+lane ``j % lanes``, summed exactly into that lane's accumulator), ``sum`` (the lanes'
+accumulators added, rounded, fitted and clipped into the output word) and ``dac`` (the
+output word times the DAC map's ``K``, :class:`~toolkit.hardware.hdl.DacMap`).
 
-The unit is a three-stage pipeline: stage 1 of step ``t`` registers its two operands
-(a multiplexer over the words, selected by the step), stage 2 (the next cycle) the
-exact product, stage 3 writes the step's destination; so a step's operands may not come
-from either of the two steps before it, which the program checks and pads with ``nop``.
-An evaluation takes ``len(program) + PIPELINE - 1`` clock cycles from ``start`` to
-``done``.
+Each lane is a three-stage pipeline: stage 1 registers a step's two operands (a
+multiplexer over the words, selected by the cycle), stage 2 the exact product, stage 3
+writes the step's destination. The program issues up to ``lanes`` steps per cycle in
+order, each in the first cycle where its operands are written (a result of cycle ``b`` is
+an operand from cycle ``b + 3`` on) and a lane is free; a cycle with nothing to issue is a
+bubble. An evaluation takes ``len(program) + 2`` clock cycles from ``start`` to ``done``.
 
 Ports of the generated module (:mod:`toolkit.hardware.hdl._ngrc_rtl`): ``adc_code[m]``
 (held ADC codes), ``ref_word[2m]`` (``r(t + dt)`` then ``r(t)``, state-format words),
@@ -56,41 +57,56 @@ class NGRCStep:
 
     Attributes
     ----------
-    kind : {"z", "taps", "mono", "law", "dac", "nop"}
+    kind : {"z", "taps", "mono", "law", "sum", "dac"}
     index : int
         ``z``: input word (``< m``: measurement, then references); ``mono``: monomial;
-        ``law``: feature column; ``dac``: output.
+        ``law``: feature column; ``sum``, ``dac``: output.
     row : int
         ``law``: the output row of ``G``.
-    first, last : bool
-        ``law``: the first / last product of the row's sum.
+    first : bool
+        ``law``: the lane's first product of the row's sum (its accumulator restarts).
+    lane : int
+        The multiply-accumulate unit that runs it.
     """
 
     kind: str
     index: int = 0
     row: int = 0
     first: bool = False
-    last: bool = False
+    lane: int = 0
 
 
-#: stages of the multiply-accumulate unit (operands, product, destination)
+#: stages of each multiply-accumulate unit (operands, product, destination)
 PIPELINE = 3
+#: the most multiply-accumulate units a design may have
+MAX_LANES = 16
+#: steps that use their lane's multiplier (the others ride in a lane's last stage)
+MULTIPLY = ("z", "mono", "law", "dac")
 
 
-def _program(ngrc: FixedPointNGRC) -> tuple[NGRCStep, ...]:
-    """The static program, with ``nop`` where a step would read the previous step's result."""
+def _program(ngrc: FixedPointNGRC, lanes: int) -> tuple[tuple[NGRCStep, ...], ...]:
+    """The static program: bundles of at most ``lanes`` steps issued in one cycle, in
+    program order, each step in the first bundle where its operands are written and a
+    lane is free (an empty bundle is a bubble).
+
+    A result written in the last stage of bundle ``b`` is read by a later step's first
+    stage from bundle ``b + PIPELINE`` on, and by the last stage of ``taps`` and ``sum``
+    from ``b + 1`` on. Law column ``j`` runs on lane ``j % lanes`` into that lane's
+    accumulator; ``sum`` adds the lanes' accumulators, rounds and fits the output.
+    """
     m, l = ngrc.n_outputs, ngrc.n_inputs
     d = ngrc.k * m
     c0 = int(ngrc.constant)
     n_feat = ngrc.n_features
-    wanted: list[tuple[NGRCStep, set, set]] = []  # (step, registers read at stage 1, written)
+    cols = n_feat + 2 * m
+    wanted: list[tuple[NGRCStep, set, set, int | None]] = []  # (step, reads, writes, fixed lane)
     for j in range(3 * m):
-        wanted.append((NGRCStep("z", j), set(), {("z", j)}))
-    wanted.append((NGRCStep("taps"), {("z", j) for j in range(m)}, {"taps"}))
+        wanted.append((NGRCStep("z", j), set(), {("z", j)}, None))
+    wanted.append((NGRCStep("taps"), {("z", j) for j in range(m)}, {"taps"}, None))
     for j, (pre, _) in enumerate(ngrc.prefixes):
-        wanted.append((NGRCStep("mono", j), {"taps"} | ({("mono", pre)} if pre >= 0 else set()), {("mono", j)}))
+        wanted.append((NGRCStep("mono", j), {"taps"} | ({("mono", pre)} if pre >= 0 else set()),
+                       {("mono", j)}, None))
     for i in range(l):
-        cols = n_feat + 2 * m
         for j in range(cols):
             reads: set
             if j < c0:
@@ -101,21 +117,30 @@ def _program(ngrc: FixedPointNGRC) -> tuple[NGRCStep, ...]:
                 reads = {("mono", j - c0 - d)}
             else:
                 reads = {("z", m + j - n_feat)}
-            wanted.append((NGRCStep("law", j, i, j == 0, j == cols - 1), reads,
-                           {("u", i)} if j == cols - 1 else set()))
-        wanted.append((NGRCStep("dac", i), {("u", i)}, {("code", i)}))  # u x K on the multiplier
-    prog: list[NGRCStep] = []
-    written_at: dict[Any, int] = {}  # register -> the step index that writes it
-    for step, reads, writes in wanted:
-        # a result written (in the last stage) by step t' is visible to stage 1 from step
-        # t' + PIPELINE on; the "taps" step reads in the last stage: from t' + 1 on
-        gap = 1 if step.kind == "taps" else PIPELINE
-        while any(r in written_at and len(prog) < written_at[r] + gap for r in reads):
-            prog.append(NGRCStep("nop"))
+            lane = j % lanes
+            wanted.append((NGRCStep("law", j, i, j < lanes, lane), reads, {("acc", lane, i)}, lane))
+        wanted.append((NGRCStep("sum", i), {("acc", k, i) for k in range(min(lanes, cols))}, {("u", i)}, None))
+        wanted.append((NGRCStep("dac", i), {("u", i)}, {("code", i)}, None))  # u x K on a multiplier
+    bundles: list[list[NGRCStep]] = []
+    written_at: dict[Any, int] = {}  # register -> the bundle that writes it
+    last = 0  # in-order issue: no step before the previous one's bundle
+    for step, reads, writes, fixed in wanted:
+        gap = 1 if step.kind in ("taps", "sum") else PIPELINE
+        b = max([last] + [written_at[r] + gap for r in reads if r in written_at])
+        while True:
+            while len(bundles) <= b:
+                bundles.append([])
+            used = {s.lane for s in bundles[b]}
+            free = [k for k in range(lanes) if k not in used and (fixed is None or k == fixed)]
+            if free:
+                break
+            b += 1
+        placed = NGRCStep(step.kind, step.index, step.row, step.first, free[0])
+        bundles[b].append(placed)
         for w in writes:
-            written_at[w] = len(prog)
-        prog.append(step)
-    return tuple(prog)
+            written_at[w] = b
+        last = b
+    return tuple(tuple(bd) for bd in bundles)
 
 
 @dataclass(frozen=True, eq=False)
@@ -130,14 +155,17 @@ class NGRCDesign:
         Code-to-word map of each measured channel.
     dac : DacMap
         Output-word-to-code map (every output).
-    program : tuple of NGRCStep
-        The static schedule of the multiply-accumulate unit.
+    program : tuple of tuple of NGRCStep
+        The static schedule: one bundle of steps per cycle, one step per lane.
+    lanes : int
+        Multiply-accumulate units.
     """
 
     ngrc: FixedPointNGRC
     adc: tuple
     dac: DacMap
     program: tuple
+    lanes: int = 1
 
     @property
     def m(self) -> int:
@@ -151,14 +179,19 @@ class NGRCDesign:
 
     @property
     def cycles_per_eval(self) -> int:
-        """Clock cycles from ``start`` to ``done``: one per step, then the last step's
+        """Clock cycles from ``start`` to ``done``: one per bundle, then the last bundle's
         remaining stages."""
         return len(self.program) + PIPELINE - 1
 
     @property
+    def steps(self) -> tuple:
+        """Every step, in issue order."""
+        return tuple(s for bundle in self.program for s in bundle)
+
+    @property
     def multiplies(self) -> int:
-        """Products per evaluation (the steps that use the multiplier)."""
-        return sum(s.kind in ("z", "mono", "law", "dac") for s in self.program)
+        """Products per evaluation (the steps that use a multiplier)."""
+        return sum(s.kind in MULTIPLY for s in self.steps)
 
     def elaboratable(self) -> Any:
         """The Amaranth module (needs the ``fpga`` extra).
@@ -172,7 +205,8 @@ class NGRCDesign:
         return NGRCTick(self)
 
 
-def build_ngrc_design(ngrc: FixedPointNGRC, hardware: HardwareModel | None = None) -> NGRCDesign:
+def build_ngrc_design(ngrc: FixedPointNGRC, hardware: HardwareModel | None = None, *,
+                      lanes: int = 1) -> NGRCDesign:
     """The logic of ``ngrc`` on ``hardware``'s converters (default :class:`HardwareModel`'s).
 
     Parameters
@@ -181,6 +215,9 @@ def build_ngrc_design(ngrc: FixedPointNGRC, hardware: HardwareModel | None = Non
         The quantised controller (:meth:`FixedPointNGRC.from_controller`).
     hardware : HardwareModel, optional
         Its ADC (with the sensor gains) and DAC behind the V-to-I stage.
+    lanes : int, default 1
+        Multiply-accumulate units (1..:data:`MAX_LANES`): the program issues up to this
+        many steps per cycle.
 
     Returns
     -------
@@ -194,6 +231,8 @@ def build_ngrc_design(ngrc: FixedPointNGRC, hardware: HardwareModel | None = Non
     """
     check(isinstance(ngrc, FixedPointNGRC),
           f"build_ngrc_design needs a FixedPointNGRC, got {type(ngrc).__name__}")
+    check(isinstance(lanes, int) and not isinstance(lanes, bool) and 1 <= lanes <= MAX_LANES,
+          f"lanes = {lanes!r}: the number of multiply-accumulate units must be an integer 1..{MAX_LANES}")
     check(ngrc.state_fmt.word_bits <= 32 and ngrc.weight_fmt.word_bits <= 32,
           f"build_ngrc_design: state_fmt {ngrc.state_fmt} and weight_fmt {ngrc.weight_fmt} must be "
           f"at most 32 bits (one 32 x 32 multiplier)")
@@ -201,7 +240,7 @@ def build_ngrc_design(ngrc: FixedPointNGRC, hardware: HardwareModel | None = Non
     gains = np.broadcast_to(np.asarray(hw.sensor_gain, float), (ngrc.n_outputs,))
     adc = tuple(AdcMap.from_board(hw.adc, float(g), ngrc.state_fmt) for g in gains)
     dac = DacMap.from_board(hw.dac, hw.v2i.gain, ngrc.out_fmt)
-    return NGRCDesign(ngrc=ngrc, adc=adc, dac=dac, program=_program(ngrc))
+    return NGRCDesign(ngrc=ngrc, adc=adc, dac=dac, program=_program(ngrc, lanes), lanes=lanes)
 
 
 def write_ngrc_hdl(design: NGRCDesign, directory: str | os.PathLike[str], *, name: str = "ngrc_eval") -> Path:
@@ -231,22 +270,24 @@ def write_ngrc_hdl(design: NGRCDesign, directory: str | os.PathLike[str], *, nam
     dut = design.elaboratable()
     (folder / f"{name}.v").write_text(verilog.convert(dut, name=name, ports=dut.ports()))
     ng = design.ngrc
-    kinds = [s.kind for s in design.program]
+    kinds = [s.kind for s in design.steps]
     write_json(folder / "design.json", {
         "module": name, "m": design.m, "l": design.l, "k": ng.k, "s": ng.s, "constant": ng.constant,
         "monomials": [list(e) for e in ng.exponents], "state_fmt": str(ng.state_fmt),
         "weight_fmt": str(ng.weight_fmt), "out_fmt": str(ng.out_fmt), "u_max": ng.u_max,
         "cycles_per_eval": design.cycles_per_eval, "multiplies": design.multiplies,
-        "program": {k: kinds.count(k) for k in ("z", "taps", "mono", "law", "dac", "nop")},
+        "lanes": design.lanes, "bundles": len(design.program),
+        "program": {k: kinds.count(k) for k in ("z", "taps", "mono", "law", "sum", "dac")},
         "adc_affine": [a.is_affine for a in design.adc],
         "dac_map": {"K": design.dac.K, "C": design.dac.C, "S": design.dac.S,
                     "corrections": [list(c) for c in design.dac.corrections]}})
     sf, of = ng.state_fmt, ng.out_fmt
     (folder / "README.md").write_text(f"""# {name}: the NG-RC evaluation (generated by toolkit.hardware.hdl)
 
-One multiply-accumulate unit runs a static program of {len(design.program)} steps
-({', '.join(f"{kinds.count(k)} {k}" for k in ("z", "taps", "mono", "law", "dac", "nop"))}):
-{design.multiplies} products per evaluation, {design.cycles_per_eval} clock cycles from `start` to `done`.
+{design.lanes} multiply-accumulate unit(s) run a static program of {len(kinds)} steps
+({', '.join(f"{kinds.count(k)} {k}" for k in ("z", "taps", "mono", "law", "sum", "dac"))}) in
+{len(design.program)} bundles: {design.multiplies} products per evaluation, {design.cycles_per_eval} clock
+cycles from `start` to `done`.
 Bit for bit `toolkit.hardware.FixedPointNGRC.step_words` (tests/test_hdl_ngrc.py).
 
 | port | width | meaning |

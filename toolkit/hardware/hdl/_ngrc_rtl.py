@@ -2,15 +2,16 @@
 # (amaranth, the optional fpga extra, ships no type information)
 """The Amaranth logic of one :class:`~toolkit.hardware.hdl.NGRCDesign` (imported only on use).
 
-One multiply-accumulate unit runs the design's static program (see
+The design's lanes run its static program (see
 :mod:`toolkit.hardware.hdl._ngrc`)::
 
-    stage 1 (step t)     opA, opB <- the step's operands (a multiplexer keyed by t)
-    stage 2 (step t, +1) prod <- opA * opB (exact, registered)
-    stage 3 (step t, +2) the step's destination <- f(prod):
+    stage 1 (cycle t)     per lane: opA, opB <- the operands of its step of bundle t
+    stage 2 (cycle t + 1) per lane: prod <- opA * opB (exact, registered)
+    stage 3 (cycle t + 2) each step's destination <- f(its lane's prod):
         z      z[j]    <- fit(round(prod >> fw))           (+ the ADC code's overflow flag)
         mono   mono[j] <- fit(round(prod >> fs))
-        law    acc     <- (first ? 0 : acc) + prod; last: u[i] <- clip(fit(round(acc >> shift)))
+        law    acc     <- (first ? 0 : acc) + prod          (the lane's accumulator)
+        sum    u[i]    <- clip(fit(round((acc_0 + ... + acc_{L-1}) >> shift)))
         taps   the tap ring shifts (or fills, on the first evaluation) with z[0 .. m)
         dac    code[i] <- clip(floor((prod + C) >> S)) + corrections    (prod = u[i] K)
 
@@ -99,21 +100,21 @@ class NGRCTick(Elaboratable):
 
         a_bits = max(W, of.word_bits) + 1
         b_bits = max(wf.word_bits, d.dac.K.bit_length()) + 1
-        opA, opB = Signal(signed(a_bits)), Signal(signed(b_bits))
-        prod = Signal(signed(a_bits + b_bits))
+        L = d.lanes
+        opA = [Signal(signed(a_bits), name=f"opA{k}") for k in range(L)]
+        opB = [Signal(signed(b_bits), name=f"opB{k}") for k in range(L)]
+        prod = [Signal(signed(a_bits + b_bits), name=f"prod{k}") for k in range(L)]
         lo_acc, hi_acc = _law_range(ng)
-        acc = Signal(signed(_bits_signed(lo_acc, hi_acc) + 1))
+        acc = [Signal(signed(_bits_signed(lo_acc, hi_acc) + 1), name=f"acc{k}") for k in range(L)]
 
         prog = d.program
         pc = Signal(range(len(prog) + 1))
         busy = Signal()
         s2_valid, s3_valid = Signal(), Signal()
         s2_pc, s3_pc = Signal(range(len(prog))), Signal(range(len(prog)))
-        events = Signal(8)
-        mod.d.comb += events.eq(0)
-        mod.d.sync += [self.done.eq(0), s2_valid.eq(0), s3_valid.eq(s2_valid), s3_pc.eq(s2_pc),
-                       prod.eq(opA * opB)]  # stage 2: the registered product
-        mod.d.sync += self.overflows.eq(self.overflows + events)
+        flags: list[Any] = []  # this cycle's overflow events, summed into the counter
+        mod.d.sync += [self.done.eq(0), s2_valid.eq(0), s3_valid.eq(s2_valid), s3_pc.eq(s2_pc)]
+        mod.d.sync += [prod[k].eq(opA[k] * opB[k]) for k in range(L)]  # stage 2: the products
 
         with mod.If(self.start & ~busy):
             mod.d.sync += [pc.eq(0), busy.eq(1)]
@@ -122,50 +123,63 @@ class NGRCTick(Elaboratable):
                 mod.d.sync += busy.eq(0)
             with mod.Else():
                 mod.d.sync += [s2_valid.eq(1), s2_pc.eq(pc), pc.eq(pc + 1)]
-                with mod.Switch(pc):  # stage 1: the operands
-                    for t, st in enumerate(prog):
+                with mod.Switch(pc):  # stage 1: the operands of the cycle's steps
+                    for t, bundle in enumerate(prog):
                         with mod.Case(t):
-                            a, b = _operands(st, ng, in_word, lin, mono, feats, u, d.dac.K)
-                            if a is not None:
-                                mod.d.sync += [opA.eq(a), opB.eq(b)]
+                            for st in bundle:
+                                a, b = _operands(st, ng, in_word, lin, mono, feats, u, d.dac.K)
+                                if a is not None:
+                                    mod.d.sync += [opA[st.lane].eq(a), opB[st.lane].eq(b)]
 
         shift_o = wf.frac_bits + sf.frac_bits - of.frac_bits
         with mod.If(s3_valid):
-            with mod.Switch(s3_pc):  # stage 3: the destination
-                for t, st in enumerate(prog):
+            with mod.Switch(s3_pc):  # stage 3: the destinations
+                for t, bundle in enumerate(prog):
                     with mod.Case(t):
-                        if st.kind == "z":
-                            w, o = _fit(mod, _round_shift(prod, fw, sf.rounding), sf, f"z{t}")
-                            mod.d.sync += z[st.index].eq(w)
-                            mod.d.comb += events.eq(o + in_over[st.index])
-                        elif st.kind == "taps":
-                            with mod.If(self.filled):
-                                for r in range(H):
-                                    mod.d.sync += [taps[r][j].eq(taps[r + 1][j]) for j in range(m)]
-                                mod.d.sync += [taps[H][j].eq(z[j]) for j in range(m)]
-                            with mod.Else():
-                                mod.d.sync += [taps[r][j].eq(z[j]) for r in range(H + 1) for j in range(m)]
-                                mod.d.sync += self.filled.eq(1)
-                        elif st.kind == "mono":
-                            w, o = _fit(mod, _round_shift(prod, fs, sf.rounding), sf, f"mono{t}")
-                            mod.d.sync += mono[st.index].eq(w)
-                            mod.d.comb += events.eq(o)
-                        elif st.kind == "law":
-                            total = prod if st.first else acc + prod
-                            if not st.last:
-                                mod.d.sync += acc.eq(total)
-                            else:
-                                s = Signal(signed(len(acc) + 1), name=f"sum{t}")
-                                mod.d.comb += s.eq(total)
-                                w, o = _fit(mod, _round_shift(s, shift_o, of.rounding), of, f"u{t}")
+                        events = []
+                        for st in bundle:
+                            P, tag = prod[st.lane], f"{t}_{st.lane}"
+                            if st.kind == "z":
+                                w, o = _fit(mod, _round_shift(P, fw, sf.rounding), sf, f"z{tag}")
+                                mod.d.sync += z[st.index].eq(w)
+                                events += [o, in_over[st.index]]
+                            elif st.kind == "taps":
+                                with mod.If(self.filled):
+                                    for r in range(H):
+                                        mod.d.sync += [taps[r][j].eq(taps[r + 1][j]) for j in range(m)]
+                                    mod.d.sync += [taps[H][j].eq(z[j]) for j in range(m)]
+                                with mod.Else():
+                                    mod.d.sync += [taps[r][j].eq(z[j]) for r in range(H + 1) for j in range(m)]
+                                    mod.d.sync += self.filled.eq(1)
+                            elif st.kind == "mono":
+                                w, o = _fit(mod, _round_shift(P, fs, sf.rounding), sf, f"mono{tag}")
+                                mod.d.sync += mono[st.index].eq(w)
+                                events.append(o)
+                            elif st.kind == "law":
+                                mod.d.sync += acc[st.lane].eq(P if st.first else acc[st.lane] + P)
+                            elif st.kind == "sum":
+                                used = min(L, ng.n_features + 2 * m)
+                                total = Signal(signed(len(acc[0]) + used.bit_length()), name=f"sum{tag}")
+                                mod.d.comb += total.eq(sum(acc[k] for k in range(used)))
+                                w, o = _fit(mod, _round_shift(total, shift_o, of.rounding), of, f"u{tag}")
                                 if ng.u_max is not None:
                                     w = Mux(w > ng.u_max, ng.u_max, Mux(w < -ng.u_max, -ng.u_max, w))
-                                mod.d.sync += u[st.row].eq(w)
-                                mod.d.comb += events.eq(o)
-                        elif st.kind == "dac":
-                            mod.d.sync += self.dac_code[st.index].eq(_dac_code(mod, d.dac, prod, u[st.index], t))
+                                mod.d.sync += u[st.index].eq(w)
+                                events.append(o)
+                            elif st.kind == "dac":
+                                mod.d.sync += self.dac_code[st.index].eq(_dac_code(mod, d.dac, P, u[st.index], tag))
+                        if events:
+                            flags.append((t, events))
                         if t == len(prog) - 1:
                             mod.d.sync += self.done.eq(1)
+        count = Signal(8)
+        mod.d.comb += count.eq(0)
+        with mod.If(s3_valid):
+            with mod.Switch(s3_pc):
+                for t, events in flags:
+                    with mod.Case(t):
+                        mod.d.comb += count.eq(sum(events))
+        mod.d.sync += self.overflows.eq(self.overflows + count)
         return mod
 
 
@@ -191,7 +205,7 @@ def _law_range(ng: Any) -> tuple[int, int]:
     return -bound, bound
 
 
-def _dac_code(mod: Module, dmap: Any, vk: Any, v: Any, t: int) -> Any:
+def _dac_code(mod: Module, dmap: Any, vk: Any, v: Any, t: Any) -> Any:
     """The DAC map of :class:`~toolkit.hardware.hdl.DacMap` of the output word ``v``, given
     the product ``vk = v K``."""
     raw = Signal(signed(len(vk) + 2 + max(dmap.C.bit_length(), 1)), name=f"dac_raw{t}")
