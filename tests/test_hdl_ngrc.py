@@ -119,7 +119,7 @@ def test_desn_export_writes_an_ngrc_controllers_logic(circuit, tmp_path, capsys)
     base = tmp_path / "ngrc"
     save_controller(ctrl, base)
     out, hdl = tmp_path / "exp", tmp_path / "hdl"
-    assert main(["export", str(base), "--out", str(out), "--hdl", str(hdl)]) == 0
+    assert main(["export", str(base), "--out", str(out), "--hdl", str(hdl), "--lanes", "2"]) == 0
     text = capsys.readouterr().out
     assert "NG-RC" in text and "cycles per evaluation" in text
     assert (out / "ngrc.h").exists() and (out / "resources.json").exists()
@@ -130,5 +130,7 @@ def test_desn_export_writes_an_ngrc_controllers_logic(circuit, tmp_path, capsys)
     # asking for a reservoir design from an NG-RC file
     assert main(["export", str(base), "--out", str(tmp_path / "exp2"), "--synth"]) == 2
     assert "for an NG-RC give --hdl DIR" in capsys.readouterr().err
+    assert main(["export", str(base), "--out", str(tmp_path / "exp3"), "--hdl", str(hdl), "--lanes", "0"]) == 2
+    assert "--lanes 0: must be 1..16" in capsys.readouterr().err
     with pytest.raises(ConfigError, match="has no reservoir layers"):
         design_from_controller(base)

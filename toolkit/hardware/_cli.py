@@ -61,6 +61,8 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
     exp.add_argument("--part", default="45k", help="ECP5 device of --synth for nextpnr: 25k, 45k, "
                      "85k, um-45k, ... (45k: LFE5U-45F)")
     exp.add_argument("--package", default="CABGA381", help="ECP5 package of --synth (CABGA381)")
+    exp.add_argument("--lanes", type=int, default=None, metavar="L",
+                     help="an NG-RC's --hdl: multiply-accumulate lanes (1); a deep ESN's tick takes --schedule")
     exp.set_defaults(func=cmd_export)
 
 
@@ -166,6 +168,8 @@ def cmd_export(args: argparse.Namespace) -> int:
         _export_ngrc_cmd(ctrl, args, out)
         write_metadata(out, wall_seconds=time.perf_counter() - tic, controller=str(base))
         return 0
+    check(args.lanes is None, f"--lanes {args.lanes}: lanes are an NG-RC's; a deep ESN's tick takes "
+                              f"--schedule (e.g. shared-15x2)")
     if args.hdl or args.synth:  # the HDL options checked before any work
         from toolkit.hardware.hdl import Ecp5Part, MacSchedule
 
@@ -199,6 +203,10 @@ def _export_ngrc_cmd(ctrl: Any, args: argparse.Namespace, out: Path) -> None:
     from toolkit.hardware._board import PAPER_BOARD as B
 
     check(not args.synth, "--synth is for a deep ESN's tick; for an NG-RC give --hdl DIR (its Verilog)")
+    if args.lanes is not None:
+        from toolkit.hardware.hdl import MAX_NGRC_LANES
+
+        check(1 <= args.lanes <= MAX_NGRC_LANES, f"--lanes {args.lanes}: must be 1..{MAX_NGRC_LANES}")
     frac = args.word_bits - 8 if args.frac_bits is None else args.frac_bits
     check(isinstance(args.clock, (int, float)) and args.clock > 0, f"--clock {args.clock!r}: must be a rate > 0 Hz")
     fx = FixedPointNGRC.from_controller(ctrl, state_fmt=QFormat(args.word_bits, frac))
@@ -219,7 +227,7 @@ def _export_ngrc_cmd(ctrl: Any, args: argparse.Namespace, out: Path) -> None:
         from toolkit.hardware.hdl import build_ngrc_design, write_ngrc_hdl
 
         hw = B.replace(clock=args.clock, sample_rate=args.clock).hardware_model(fx)
-        design = build_ngrc_design(fx, hw)
+        design = build_ngrc_design(fx, hw, lanes=1 if args.lanes is None else args.lanes)
         folder = write_ngrc_hdl(design, args.hdl)
         print(f"wrote the NG-RC logic to {folder} ({design.cycles_per_eval} cycles per evaluation, "
               f"{design.multiplies} products on one multiplier)")

@@ -18,6 +18,7 @@ from toolkit.hardware.hdl._design import Design, build_design
 from toolkit.hardware.hdl._export import (DEFAULT_SCHEDULE, HdlExport, cli_export, design_from_mem,
                                           export_hdl, export_synth)
 from toolkit.hardware.hdl._maps import AdcMap, DacMap
+from toolkit.hardware.hdl._ngrc import MAX_LANES as MAX_NGRC_LANES
 from toolkit.hardware.hdl._ngrc import (NGRCCosimResult, NGRCDesign, NGRCStep, NGRCTrace,
                                        build_ngrc_design, cosimulate_ngrc, simulate_ngrc_rtl,
                                        write_ngrc_hdl)
@@ -39,6 +40,7 @@ __all__ = [
     "Ecp5Part",
     "HdlExport",
     "MacSchedule",
+    "MAX_NGRC_LANES",
     "NGRCCosimResult",
     "NGRCDesign",
     "NGRCStep",
