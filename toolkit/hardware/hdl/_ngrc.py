@@ -226,8 +226,8 @@ def build_ngrc_design(ngrc: FixedPointNGRC, hardware: HardwareModel | None = Non
     Raises
     ------
     ConfigError
-        For a controller that is not a :class:`FixedPointNGRC`, or words wider than the
-        logic's 32 x 32-bit multiplier.
+        For a controller that is not a :class:`FixedPointNGRC`, words wider than the
+        lanes' 32 x 32-bit multipliers, or a lane count outside 1..:data:`MAX_LANES`.
     """
     check(isinstance(ngrc, FixedPointNGRC),
           f"build_ngrc_design needs a FixedPointNGRC, got {type(ngrc).__name__}")
@@ -235,7 +235,7 @@ def build_ngrc_design(ngrc: FixedPointNGRC, hardware: HardwareModel | None = Non
           f"lanes = {lanes!r}: the number of multiply-accumulate units must be an integer 1..{MAX_LANES}")
     check(ngrc.state_fmt.word_bits <= 32 and ngrc.weight_fmt.word_bits <= 32,
           f"build_ngrc_design: state_fmt {ngrc.state_fmt} and weight_fmt {ngrc.weight_fmt} must be "
-          f"at most 32 bits (one 32 x 32 multiplier)")
+          f"at most 32 bits (the lanes multiply 32 x 32 bits)")
     hw = HardwareModel(ngrc) if hardware is None else hardware
     gains = np.broadcast_to(np.asarray(hw.sensor_gain, float), (ngrc.n_outputs,))
     adc = tuple(AdcMap.from_board(hw.adc, float(g), ngrc.state_fmt) for g in gains)
