@@ -126,10 +126,9 @@ def test_desn_export_writes_an_ngrc_controllers_logic(circuit, tmp_path, capsys)
     verilog = (hdl / "ngrc_eval.v").read_text()
     assert "module ngrc_eval" in verilog and "dac_code0" in verilog
     assert "cycles from `start` to `done`" in (hdl / "README.md").read_text()
-    # --synth is the deep ESN's; the NG-RC's library path says so in one line, as does
-    # asking for a reservoir design from an NG-RC file
-    assert main(["export", str(base), "--out", str(tmp_path / "exp2"), "--synth"]) == 2
-    assert "for an NG-RC give --hdl DIR" in capsys.readouterr().err
+    # a bad part for --synth, and asking for a reservoir design from an NG-RC file, are one line
+    assert main(["export", str(base), "--out", str(tmp_path / "exp2"), "--synth", "--part", "99k"]) == 2
+    assert "Ecp5Part device = '99k'" in capsys.readouterr().err
     assert main(["export", str(base), "--out", str(tmp_path / "exp3"), "--hdl", str(hdl), "--lanes", "0"]) == 2
     assert "--lanes 0: must be 1..16" in capsys.readouterr().err
     with pytest.raises(ConfigError, match="has no reservoir layers"):

@@ -202,7 +202,6 @@ def _export_ngrc_cmd(ctrl: Any, args: argparse.Namespace, out: Path) -> None:
     from toolkit.hardware import FixedPointNGRC, QFormat, export_ngrc, ngrc_resource_estimate
     from toolkit.hardware._board import PAPER_BOARD as B
 
-    check(not args.synth, "--synth is for a deep ESN's tick; for an NG-RC give --hdl DIR (its Verilog)")
     if args.lanes is not None:
         from toolkit.hardware.hdl import MAX_NGRC_LANES
 
@@ -223,12 +222,19 @@ def _export_ngrc_cmd(ctrl: Any, args: argparse.Namespace, out: Path) -> None:
         for key, value in est.items():
             print(f"  {key:42s} {value}")
         print(f"wrote {files['header']}, {files['manifest']}, {out / 'resources.json'}")
-    if args.hdl:
-        from toolkit.hardware.hdl import build_ngrc_design, write_ngrc_hdl
+    if args.hdl or args.synth:
+        from toolkit.hardware.hdl import Ecp5Part, build_ngrc_design, synthesize, write_ngrc_hdl
 
+        part = Ecp5Part(args.part, args.package)  # a bad part fails before any work
         hw = B.replace(clock=args.clock, sample_rate=args.clock).hardware_model(fx)
         design = build_ngrc_design(fx, hw, lanes=1 if args.lanes is None else args.lanes)
-        folder = write_ngrc_hdl(design, args.hdl)
-        print(f"wrote the NG-RC logic to {folder} ({design.cycles_per_eval} cycles per evaluation, "
-              f"{design.multiplies} products on one multiplier)")
+        if args.hdl:
+            folder = write_ngrc_hdl(design, args.hdl)
+            print(f"wrote the NG-RC logic to {folder} ({design.cycles_per_eval} cycles per evaluation, "
+                  f"{design.multiplies} products on {design.lanes} multiplier(s))")
+        if args.synth:
+            report = synthesize(design, part, out=out / "synth")
+            write_json(out / "synthesis.json", report.as_dict())
+            print(f"synthesis, place and route ({out / 'synth'}):")
+            print(report.table())
 

@@ -159,6 +159,9 @@ class NGRCDesign:
         The static schedule: one bundle of steps per cycle, one step per lane.
     lanes : int
         Multiply-accumulate units.
+    clock : float
+        The board's control rate in Hz (what :func:`~toolkit.hardware.hdl.synthesize`
+        compares the evaluation rate with).
     """
 
     ngrc: FixedPointNGRC
@@ -166,6 +169,7 @@ class NGRCDesign:
     dac: DacMap
     program: tuple
     lanes: int = 1
+    clock: float = 1e6
 
     @property
     def m(self) -> int:
@@ -193,8 +197,38 @@ class NGRCDesign:
         """Products per evaluation (the steps that use a multiplier)."""
         return sum(s.kind in MULTIPLY for s in self.steps)
 
-    def elaboratable(self) -> Any:
+    @property
+    def cycles_per_tick(self) -> int:
+        """``cycles_per_eval``: one evaluation per control tick (the name
+        :func:`~toolkit.hardware.hdl.synthesize` reads)."""
+        return self.cycles_per_eval
+
+    @property
+    def schedule(self) -> Any:
+        """The label :func:`~toolkit.hardware.hdl.synthesize` reports (``ngrc-lanes-L``)."""
+        from types import SimpleNamespace
+
+        return SimpleNamespace(label=f"ngrc-lanes-{self.lanes}")
+
+    def summary(self) -> dict:
+        """Sizes and timing as plain numbers (for reports and JSON)."""
+        ng = self.ngrc
+        kinds = [s.kind for s in self.steps]
+        return {"controller": "ngrc", "m": self.m, "l": self.l, "k": ng.k, "s": ng.s,
+                "monomials": len(ng.exponents), "features": ng.n_features, "lanes": self.lanes,
+                "program": {k: kinds.count(k) for k in ("z", "taps", "mono", "law", "sum", "dac")},
+                "cycles_per_tick": self.cycles_per_eval, "multiplies": self.multiplies,
+                "state_format": str(ng.state_fmt), "weight_format": str(ng.weight_fmt),
+                "out_format": str(ng.out_fmt), "adc_affine": all(a.is_affine for a in self.adc),
+                "dac_corrections": len(self.dac.corrections)}
+
+    def elaboratable(self, trace: bool = False) -> Any:
         """The Amaranth module (needs the ``fpga`` extra).
+
+        Parameters
+        ----------
+        trace : bool, default False
+            Unused (the NG-RC's registers are all visible to the simulator).
 
         Returns
         -------
@@ -240,7 +274,8 @@ def build_ngrc_design(ngrc: FixedPointNGRC, hardware: HardwareModel | None = Non
     gains = np.broadcast_to(np.asarray(hw.sensor_gain, float), (ngrc.n_outputs,))
     adc = tuple(AdcMap.from_board(hw.adc, float(g), ngrc.state_fmt) for g in gains)
     dac = DacMap.from_board(hw.dac, hw.v2i.gain, ngrc.out_fmt)
-    return NGRCDesign(ngrc=ngrc, adc=adc, dac=dac, program=_program(ngrc, lanes), lanes=lanes)
+    return NGRCDesign(ngrc=ngrc, adc=adc, dac=dac, program=_program(ngrc, lanes), lanes=lanes,
+                      clock=float(hw.clock))
 
 
 def write_ngrc_hdl(design: NGRCDesign, directory: str | os.PathLike[str], *, name: str = "ngrc_eval") -> Path:
