@@ -4,11 +4,11 @@ Run: ``python studies/fpga/ngrc.py --lanes 1 2 3 [--device 85k --package CABGA75
 (needs ``pip install ".[fpga]"``; Yosys about a minute, nextpnr one to seven minutes per
 design on this machine). For each lane count it trains ``CIRCUIT_NGRC`` on the noisy circuit
 holding its positive USS (4096 us of exploration, seed 0), quantises it to the paper's
-board (``FixedPointNGRC.from_controller``, Q7.24), writes the logic with
-``toolkit.hardware.hdl.write_ngrc_hdl`` (the same files as ``desn export NGRC --hdl DIR
---lanes L``), runs ``yosys -p "synth_ecp5"`` and ``nextpnr-ecp5`` (router2, target 65 MHz)
-and writes ``results/ngrc/L{lanes}-{device}-{package}.json``: cells, routed Fmax, cycles
-per evaluation and the evaluation rate. The README's NG-RC section holds the table.
+board (``FixedPointNGRC.from_controller``, Q7.24), and runs it through
+``toolkit.hardware.hdl.synthesize`` (as ``desn export NGRC --synth --lanes L``: Yosys
+``synth_ecp5``, nextpnr-ecp5 with router2, target 65 MHz), writing
+``results/ngrc/L{lanes}-{device}-{package}.json``: the routed report, cycles per evaluation
+and the evaluation rate. The README's NG-RC section holds the table.
 """
 
 from __future__ import annotations
@@ -16,22 +16,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import shutil
-import subprocess
 import sys
-import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 HERE = Path(__file__).resolve().parent
-
-
-def _tool(name: str) -> list:
-    exe = shutil.which(f"yowasp-{name}")
-    if exe is None:
-        raise SystemExit(f'ngrc.py: yowasp-{name} not found: pip install ".[fpga]"')
-    return [exe]
 
 
 def controller():
@@ -49,38 +39,22 @@ def controller():
 
 
 def run(lanes: int, device: str, package: str, seed: int, out: Path) -> dict:
+    """One design through :func:`toolkit.hardware.hdl.synthesize` (as ``desn export --synth``)."""
+    from toolkit import ConfigError
     from toolkit.hardware import PAPER_BOARD
-    from toolkit.hardware.hdl import build_ngrc_design, write_ngrc_hdl
+    from toolkit.hardware.hdl import Ecp5Part, build_ngrc_design, synthesize
 
     fx = controller()
     design = build_ngrc_design(fx, PAPER_BOARD.hardware_model(fx), lanes=lanes)
-    folder = write_ngrc_hdl(design, out)
-    tic = time.perf_counter()
-    r = subprocess.run(_tool("yosys") + ["-p", "read_verilog ngrc_eval.v; synth_ecp5 -top ngrc_eval "
-                                                "-json ngrc_eval.json; stat"],
-                       cwd=folder, capture_output=True, text=True)
-    (folder / "yosys.log").write_text(r.stdout + r.stderr)
-    if r.returncode:
-        raise SystemExit(f"yosys failed: see {folder / 'yosys.log'}")
-    t_yosys = time.perf_counter() - tic
-    tic = time.perf_counter()
-    r = subprocess.run(_tool("nextpnr-ecp5") + [f"--{device}", "--package", package, "--speed", "6", "--json",
-                                                "ngrc_eval.json", "--freq", "65", "--seed", str(seed), "--router",
-                                                "router2", "--report", "report.json",
-                                                "--lpf-allow-unconstrained", "--timing-allow-fail"],
-                       cwd=folder, capture_output=True, text=True)
-    (folder / "nextpnr.log").write_text(r.stdout + r.stderr)
-    t_pnr = time.perf_counter() - tic
-    if r.returncode:
+    try:
+        rep = synthesize(design, Ecp5Part(device, package), out=out, seed=seed)
+    except ConfigError as exc:  # a tool failed: keep the line, not the run
         return {"lanes": lanes, "device": device, "package": package, "seed": seed, "routed": False,
-                "error": (r.stdout + r.stderr).strip().splitlines()[-2:], "load": os.getloadavg()}
-    rep = json.loads((folder / "report.json").read_text())
-    fmax = min(v["achieved"] for v in rep["fmax"].values())
-    used = {k: v["used"] for k, v in rep["utilization"].items() if v["used"]}
+                "error": str(exc), "load": os.getloadavg()}
     return {"lanes": lanes, "device": device, "package": package, "seed": seed, "routed": True,
             "cycles_per_eval": design.cycles_per_eval, "multiplies": design.multiplies,
-            "fmax_mhz": fmax, "evaluation_rate_mhz": fmax / design.cycles_per_eval, "cells": used,
-            "yosys_seconds": t_yosys, "nextpnr_seconds": t_pnr, "load": os.getloadavg()}
+            "fmax_mhz": rep.fmax_mhz, "evaluation_rate_mhz": rep.control_rate_hz / 1e6,
+            "report": rep.as_dict(), "load": os.getloadavg()}
 
 
 def main(argv=None) -> int:
@@ -99,11 +73,12 @@ def main(argv=None) -> int:
         res = run(lanes, args.device, args.package, args.seed, args.out / f"L{lanes}-{args.device}")
         (args.out / f"L{lanes}-{args.device}-{args.package}.json").write_text(json.dumps(res, indent=1))
         if res["routed"]:
+            r = res["report"]
             print(f"lanes {lanes}: {res['cycles_per_eval']} cycles, Fmax {res['fmax_mhz']:.1f} MHz, "
-                  f"{res['evaluation_rate_mhz']:.2f} MHz evaluations; {res['cells'].get('MULT18X18D', 0)} "
-                  f"MULT18X18D, {res['cells'].get('TRELLIS_COMB', 0)} COMB, {res['cells'].get('TRELLIS_FF', 0)} FF")
+                  f"{res['evaluation_rate_mhz']:.2f} MHz evaluations; {r['mult18']} MULT18X18D, "
+                  f"{r['lut4']} LUT4, {r['ff']} FF")
         else:
-            print(f"lanes {lanes}: not routed: {' / '.join(res['error'])}")
+            print(f"lanes {lanes}: not routed: {res['error']}")
     return 0
 
 
