@@ -30,8 +30,8 @@ import numpy as np
 from toolkit._errors import check
 from toolkit.hardware import ADC, DAC, FixedPointController, FixedPointESN, HardwareModel, QFormat
 from toolkit.hardware.hdl._maps import AdcMap, DacMap
-from toolkit.hardware.hdl._schedule import (MacSchedule, cycles_per_tick, lane_programs,
-                                            readout_chunks)
+from toolkit.hardware.hdl._schedule import (BusProgram, MacSchedule, bus_programs, cycles_per_tick,
+                                            lane_programs, readout_chunks)
 
 if TYPE_CHECKING:
     from toolkit.hardware.hdl._rtl import DesnTick
@@ -65,6 +65,9 @@ class Design:
         Clock cycles from one ``start`` to the earliest next.
     clock : float
         The board's control-tick rate in Hz (the paper's 1 MHz).
+    bus : BusProgram or None
+        The operand buses' words and the readout's steps (a bus schedule only; ``None``:
+        the lanes and the readout mux their operands from the state registers).
     """
 
     esn: FixedPointESN
@@ -80,6 +83,7 @@ class Design:
     latency: int
     cycles_per_tick: int
     clock: float
+    bus: BusProgram | None = None
 
     # ------------------------------------------------------------------ derived sizes
     @property
@@ -134,6 +138,7 @@ class Design:
         """Sizes and timing as plain numbers (for reports and JSON)."""
         return {"sizes": list(self.esn.sizes), "m": self.m, "l": self.l,
                 "schedule": self.schedule.label, "lanes": self.lanes, "width": self.width,
+                "operand_buses": self.schedule.buses,
                 "readout_macs_per_output": len(self.chunks), "multipliers": self.multipliers,
                 "cycles_per_tick": self.cycles_per_tick, "latency_ticks": self.latency,
                 "state_format": str(self.esn.state_fmt), "weight_format": str(self.esn.weight_fmt),
@@ -207,11 +212,17 @@ def build_design(controller: FixedPointESN | FixedPointController, hardware: Har
     terms = _rows_terms(esn)
     max_row = max((len(t) for t in terms), default=1)
     lanes, width, readout = schedule.resolve(sum(esn.sizes), max_row)
-    rows, programs = lane_programs(terms, lanes, width)
     chunks = readout_chunks(sum(esn.sizes), readout)
+    bus = None
+    if schedule.buses is None:
+        rows, programs = lane_programs(terms, lanes, width)
+    else:
+        bus = bus_programs(terms, lanes, schedule.buses, chunks)
+        rows, programs = bus.rows, bus.programs
     gains = np.broadcast_to(np.asarray(hardware.sensor_gain, float), (esn.n_outputs,))
     adc = tuple(_adc_map(hardware.adc, float(g), esn.state_fmt) for g in gains)
     dac = _dac_map(hardware.dac, float(hardware.v2i.gain), esn.out_fmt)
     return Design(esn=esn, schedule=schedule, lanes=lanes, width=width, readout=readout, rows=rows,
                   programs=programs, chunks=chunks, adc=adc, dac=dac, latency=hardware.latency.ticks,
-                  cycles_per_tick=cycles_per_tick(programs, chunks), clock=hardware.clock)
+                  cycles_per_tick=cycles_per_tick(programs, chunks, None if bus is None else bus.readout_length),
+                  clock=hardware.clock, bus=bus)

@@ -263,11 +263,28 @@ class DesnTick(Elaboratable):
         busy_q = Signal(name="busy_q")
         m.d.sync += busy_q.eq(self.busy)
         a_bits = sf.word_bits + 1
+        # ------------------------------------------------------------- operand buses
+        # (a bus schedule) bus b carries operands[bus_words[b][s]] during cycle s + 2, the
+        # cycle in which the lanes' microcode word of slot s is registered
+        bus_regs = []
+        if d.bus is not None:
+            op_arr = Array(operands)
+            for b, words in enumerate(d.bus.bus_words):
+                table = [max(0, w) for w in words] + [0] * (T + 1 - len(words))
+                sel = Signal(range(len(operands)), name=f"bus{b}_sel")
+                m.d.sync += sel.eq(Array([Const(w, sel.shape()) for w in table])[cyc])
+                breg = Signal(signed(sf.word_bits), name=f"bus{b}")
+                m.d.sync += breg.eq(op_arr[sel])
+                bus_regs.append(breg)
         for li, (rows, prog) in enumerate(zip(d.rows, d.programs)):
             width = d.width
-            used = sorted({t[0] for s in prog for t in s.terms})
-            local = {g: i for i, g in enumerate(used)}
-            ops = Array([operands[g] for g in used]) if used else None
+            if d.bus is None:
+                used = sorted({t[0] for s in prog for t in s.terms})
+                local = {g: i for i, g in enumerate(used)}
+                ops = Array([operands[g] for g in used]) if used else None
+            else:  # the microcode's select names a bus
+                used = list(range(len(bus_regs)))
+                ops = Array(bus_regs)
             rows_u = Array([self.u[r] for r in rows])
             init_words = [int(esn.b[self._layer(r)][self._index(r)]) << fs for r in rows]
             row_layer_a = [int(esn.a[self._layer(r)]) for r in rows]
@@ -289,7 +306,7 @@ class DesnTick(Elaboratable):
                     ws[0] = row_layer_a[s.row]
                 else:
                     for p, (g, w) in enumerate(s.terms):
-                        sels[p], ws[p] = local[g], w
+                        sels[p], ws[p] = (local[g] if d.bus is None else s.bus), w
                 word = s.kind | (s.row << 2) | ((int(s.first) | (int(s.last) << 1)) << (2 + rbits))
                 pos = 4 + rbits
                 for v in sels:
@@ -343,8 +360,18 @@ class DesnTick(Elaboratable):
                 psum = psum + P[p]
             init = Array([Const(w, signed(acc_bits)) for w in init_words])[row_p]
             m.d.sync += [last_c.eq((kind_p == 1) & fl_p[1]), row_c.eq(row_p)]
-            with m.If(kind_p == 1):
-                m.d.sync += acc.eq(Mux(fl_p[0], init, acc) + psum)
+            if d.bus is None:  # a lane's rows follow each other: one accumulator
+                with m.If(kind_p == 1):
+                    m.d.sync += acc.eq(Mux(fl_p[0], init, acc) + psum)
+            else:  # the rows' products interleave: one accumulator per row, acc the last sum
+                accs = [Signal(signed(acc_bits), name=f"l{li}_acc{k}") for k in range(len(rows))]
+                s_acc = Signal(signed(acc_bits), name=f"l{li}_sum")
+                m.d.comb += s_acc.eq(Mux(fl_p[0], init, Array(accs)[row_p]) + psum)
+                with m.If(kind_p == 1):
+                    m.d.sync += acc.eq(s_acc)
+                    for k in range(len(rows)):
+                        with m.If(row_p == k):
+                            m.d.sync += accs[k].eq(s_acc)
             inc = Signal(signed(a_bits + wf.word_bits), name=f"l{li}_inc")
             m.d.comb += inc.eq(_round_shift(P[0], fw, sf.rounding))
             u_old_p = rows_u[row_p]
@@ -387,7 +414,19 @@ class DesnTick(Elaboratable):
 
         # ------------------------------------------------------------- readout
         ro_bits = of.word_bits + sf.word_bits + max(1, math.ceil(math.log2(max(2, n)))) + 1
-        ro_max = max(len(c) for c in d.chunks)
+        ro_max = max(len(c) for c in d.chunks) if d.bus is None else d.bus.readout_length
+        ro_tabs = []
+        if d.bus is not None:  # per chunk: (valid, first, bus, column) of each slot, registered twice
+            for ci, steps in enumerate(d.bus.readout_steps):
+                tab = [0] * (T + 1)
+                cb = max(1, (len(d.chunks[ci]) - 1).bit_length())
+                bb = max(1, (len(bus_regs) - 1).bit_length())
+                for i, (s_, b, c) in enumerate(steps):
+                    tab[s_] = 1 | (int(i == 0) << 1) | (b << 2) | (c << (2 + bb))
+                r1 = Signal(2 + bb + cb, name=f"ro_{ci}_step1")
+                r2 = Signal(2 + bb + cb, name=f"ro_{ci}_step2")
+                m.d.sync += [r1.eq(Array([Const(w, r1.shape()) for w in tab])[cyc]), r2.eq(r1)]
+                ro_tabs.append((r2[0], r2[1], r2[2:2 + bb], r2[2 + bb:]))
         for j in range(l):
             partials = []
             for ci, cols in enumerate(d.chunks):
@@ -397,19 +436,26 @@ class DesnTick(Elaboratable):
                 m.submodules[f"wout{j}_{ci}"] = ram
                 rp = ram.read_port()
                 wp = ram.write_port()
-                step = Signal(range(ro_max + 2), name=f"ro{j}_{ci}_step")
-                m.d.comb += step.eq(cyc - 1)
                 in_range = Signal(name=f"ro{j}_{ci}_in")
-                m.d.comb += in_range.eq(self.busy & (cyc >= 1) & (cyc <= len(cols)))
-                m.d.comb += rp.addr.eq(Mux(in_range, step, 0))
+                if d.bus is None:
+                    step = Signal(range(ro_max + 2), name=f"ro{j}_{ci}_step")
+                    m.d.comb += step.eq(cyc - 1)
+                    m.d.comb += in_range.eq(self.busy & (cyc >= 1) & (cyc <= len(cols)))
+                    m.d.comb += rp.addr.eq(Mux(in_range, step, 0))
+                else:
+                    t_valid, t_first, t_bus, t_col = ro_tabs[ci]
+                    m.d.comb += [in_range.eq(self.busy & t_valid), rp.addr.eq(t_col)]
                 m.d.comb += [wp.addr.eq(self.wout_addr - base), wp.data.eq(self.wout_data),
                              wp.en.eq(self.wout_we & (self.wout_addr >= base)
                                       & (self.wout_addr < base + len(cols)))]
-                ucol = Array([self.u[c] for c in cols])
                 U = Signal(signed(sf.word_bits), name=f"ro{j}_{ci}_U")
                 v1, v2, first1, first2 = (Signal(name=f"ro{j}_{ci}_v1"), Signal(name=f"ro{j}_{ci}_v2"),
                                           Signal(name=f"ro{j}_{ci}_f1"), Signal(name=f"ro{j}_{ci}_f2"))
-                m.d.sync += [U.eq(ucol[step]), v1.eq(in_range), first1.eq(in_range & (cyc == 1))]
+                if d.bus is None:
+                    ucol = Array([self.u[c] for c in cols])
+                    m.d.sync += [U.eq(ucol[step]), v1.eq(in_range), first1.eq(in_range & (cyc == 1))]
+                else:
+                    m.d.sync += [U.eq(Array(bus_regs)[t_bus]), v1.eq(in_range), first1.eq(in_range & t_first)]
                 Pr = _product(m, rp.data, of.word_bits, U, sf.word_bits, f"ro{j}_{ci}")
                 v1m, f1m = Signal(name=f"ro{j}_{ci}_v1m"), Signal(name=f"ro{j}_{ci}_f1m")
                 m.d.sync += [v1m.eq(v1), f1m.eq(first1), v2.eq(v1m), first2.eq(f1m)]

@@ -17,6 +17,12 @@ multiply-accumulate units do them:
 ``MacSchedule.shared(M)``
     ``M`` lanes, neurons dealt round robin; ``readout`` readout MACs.
 
+``MacSchedule.shared(M, buses=B)`` (``shared-MxR-busB``)
+    the same lanes, but with no operand crossbar: ``B`` operand buses each carry one
+    word of ``[u, y, r]`` per cycle to every lane (and to the readout MACs); a lane
+    multiplies the word of the bus its microcode names by its own weight, into a
+    per-row accumulator (:func:`bus_programs` schedules which words the buses carry).
+
 Every lane issues one slot per clock: a *term* (``width`` products of one row, summed
 exactly into the row's wide accumulator) or the *Euler* product of a row whose
 pre-activation went through rounding, saturation and the tanh ROM ``EULER_DELAY`` slots
@@ -64,11 +70,16 @@ class MacSchedule:
         ``sum(N)`` states (``None``: as many as ``lanes``, at most ``sum(N)``).
     name : str, default ""
         Label used in reports (default derived from the fields).
+    buses : int or None, default None
+        Operand buses (``None``: every lane muxes its operands from the state registers,
+        a crossbar). With ``B`` buses each lane chooses one of ``B`` broadcast words per
+        cycle (needs ``width = 1``).
 
     Raises
     ------
     ConfigError
-        If a count is not a positive integer (or None).
+        If a count is not a positive integer (or None), or ``buses`` is set with a
+        width other than 1.
 
     Examples
     --------
@@ -76,19 +87,25 @@ class MacSchedule:
     'shared-8'
     >>> MacSchedule.parse("shared-12x2") == MacSchedule.shared(12, readout=2)
     True
+    >>> MacSchedule.parse("shared-15x2-bus2").buses
+    2
     """
 
     lanes: int | None = None
     width: int | None = 1
     readout: int | None = None
     name: str = ""
+    buses: int | None = None
 
     def __post_init__(self) -> None:
-        for field_name in ("lanes", "width", "readout"):
+        for field_name in ("lanes", "width", "readout", "buses"):
             v = getattr(self, field_name)
             check(v is None or (_is_int(v) and v >= 1),
                   f"MacSchedule {field_name} = {v!r} must be a positive integer or None")
         check(isinstance(self.name, str), f"MacSchedule name = {self.name!r} must be a string")
+        check(self.buses is None or self.width == 1,
+              f"MacSchedule buses = {self.buses!r} needs width = 1 (one product per lane per cycle), "
+              f"got width = {self.width!r}")
 
     @classmethod
     def parallel(cls) -> "MacSchedule":
@@ -116,7 +133,7 @@ class MacSchedule:
         return cls(lanes=None, width=1, readout=readout, name="per-neuron")
 
     @classmethod
-    def shared(cls, macs: int, readout: int | None = None) -> "MacSchedule":
+    def shared(cls, macs: int, readout: int | None = None, buses: int | None = None) -> "MacSchedule":
         """``macs`` lanes shared by all neurons, one product per cycle each.
 
         Parameters
@@ -125,18 +142,22 @@ class MacSchedule:
             Number of reservoir MAC lanes, ``>= 1``.
         readout : int, optional
             Readout MACs per output (default ``macs``).
+        buses : int, optional
+            Broadcast operand buses instead of the operand crossbar (default: crossbar).
 
         Returns
         -------
         MacSchedule
         """
         check(_is_int(macs) and macs >= 1, f"MacSchedule.shared macs = {macs!r} must be an integer >= 1")
-        name = f"shared-{macs}" + ("" if readout is None else f"x{readout}")
-        return cls(lanes=macs, width=1, readout=readout, name=name)
+        name = (f"shared-{macs}" + ("" if readout is None else f"x{readout}")
+                + ("" if buses is None else f"-bus{buses}"))
+        return cls(lanes=macs, width=1, readout=readout, name=name, buses=buses)
 
     @classmethod
     def parse(cls, text: str) -> "MacSchedule":
-        """The schedule named ``parallel``, ``per-neuron``, ``shared-M`` or ``shared-MxR``.
+        """The schedule named ``parallel``, ``per-neuron``, ``shared-M`` or ``shared-MxR``,
+        optionally followed by ``-busB`` on a shared one (``B`` operand buses).
 
         Parameters
         ----------
@@ -158,11 +179,13 @@ class MacSchedule:
         if t == "per-neuron":
             return cls.per_neuron()
         if t.startswith("shared-"):
-            head, _, ro = t[len("shared-"):].partition("x")
-            if head.isdigit() and (ro == "" or ro.isdigit()) and int(head) >= 1 and (ro == "" or int(ro) >= 1):
-                return cls.shared(int(head), readout=int(ro) if ro else None)
-        raise ConfigError(f"MAC schedule {text!r} is not one of parallel, per-neuron, shared-M, shared-MxR "
-                          f"(M lanes, R readout MACs, integers >= 1)")
+            body, sep, nb = t[len("shared-"):].partition("-bus")
+            head, _, ro = body.partition("x")
+            if (head.isdigit() and (ro == "" or ro.isdigit()) and int(head) >= 1 and (ro == "" or int(ro) >= 1)
+                    and (not sep or (nb.isdigit() and int(nb) >= 1))):
+                return cls.shared(int(head), readout=int(ro) if ro else None, buses=int(nb) if sep else None)
+        raise ConfigError(f"MAC schedule {text!r} is not one of parallel, per-neuron, shared-M, shared-MxR, "
+                          f"shared-MxR-busB (M lanes, R readout MACs, B operand buses, integers >= 1)")
 
     @property
     def label(self) -> str:
@@ -209,6 +232,9 @@ class Slot:
         the operand index runs over ``[u (sum N), y (m), r (m)]``.
     first, last : bool
         First/last term slot of its row.
+    bus : int
+        The operand bus a term slot reads (bus schedules only; its one term's operand
+        is the word that bus carries in this slot).
     """
 
     kind: int
@@ -216,6 +242,7 @@ class Slot:
     terms: tuple = ()
     first: bool = False
     last: bool = False
+    bus: int = 0
 
 
 def lane_programs(rows_terms: list, lanes: int, width: int) -> tuple[list, list]:
@@ -267,6 +294,147 @@ def lane_programs(rows_terms: list, lanes: int, width: int) -> tuple[list, list]
     return rows, programs
 
 
+@dataclass(frozen=True)
+class BusProgram:
+    """The static schedule of a bus design (:func:`bus_programs`).
+
+    Attributes
+    ----------
+    rows : list of list of int
+        The neurons of each lane (round robin).
+    programs : list of list of Slot
+        Each lane's slots (a term slot has one term, read from bus ``Slot.bus``).
+    bus_words : list of list of int
+        For each bus, the operand index it carries in each slot (``-1``: none).
+    readout_steps : list of list of (int, int, int)
+        For each readout chunk, ``(slot, bus, column - chunk start)`` of each of its
+        columns, in slot order.
+    """
+
+    rows: list
+    programs: list
+    bus_words: list
+    readout_steps: list
+
+    @property
+    def readout_length(self) -> int:
+        """Slots until the readout's last step, plus two (a readout MAC registers the word
+        of its bus one cycle after the lanes do)."""
+        return 2 + max((st[-1][0] for st in self.readout_steps if st), default=0)
+
+
+def bus_programs(rows_terms: list, lanes: int, buses: int, chunks: list) -> BusProgram:
+    """A greedy static schedule of ``buses`` broadcast operand buses and the lanes.
+
+    Each slot, every lane not busy with an Euler product may do one product of one of
+    its rows with the word on one bus. The buses are filled one by one with the operand
+    that the most (weighted by their remaining work) free lanes still need; each lane then
+    takes the row with the fewest products left that uses it (so rows finish, and their
+    Euler slots spread, early). A slot with no lane demand carries a column that a readout
+    chunk has not read yet; every readout chunk reads each of its columns once, from a
+    bus, one per slot. The products of a row are summed exactly, so their order does not
+    change the result.
+
+    Parameters
+    ----------
+    rows_terms : list of list of (int, int)
+        For each neuron, its nonzero ``(operand index, weight word)`` products.
+    lanes : int
+        Number of lanes.
+    buses : int
+        Number of operand buses.
+    chunks : list of range
+        The readout chunks (:func:`readout_chunks`), columns of ``u``.
+
+    Returns
+    -------
+    BusProgram
+    """
+    rows = [list(range(j, len(rows_terms), lanes)) for j in range(lanes)]
+    left = [{k: list(rows_terms[r]) for k, r in enumerate(lane_rows)} for lane_rows in rows]
+    started = [set() for _ in rows]
+    empty = [[k for k, r in enumerate(lane_rows) if not rows_terms[r]] for lane_rows in rows]
+    due: list[dict[int, int]] = [{} for _ in rows]
+    unread = [set(c) for c in chunks]
+    owner = {c: ci for ci, ch in enumerate(chunks) for c in ch}
+    programs: list[list[Slot]] = [[] for _ in rows]
+    bus_words: list[list[int]] = [[] for _ in range(buses)]
+    steps: list[list[tuple[int, int, int]]] = [[] for _ in chunks]
+
+    def work(j: int) -> int:
+        return sum(len(t) for t in left[j].values()) + len(left[j]) + len(due[j])
+
+    s = 0
+    while any(left) or any(due) or any(unread):
+        free = []
+        for j in range(lanes):
+            if s in due[j]:
+                programs[j].append(Slot(2, row=due[j].pop(s)))
+            else:
+                free.append(j)
+        need = {j: {g for t in left[j].values() for g, _ in t} for j in free}
+        slot_of: dict[int, Slot] = {}
+        carried: list[int] = []
+        for b in range(buses):
+            score: dict[int, int] = {}
+            for j in free:
+                if j in slot_of:
+                    continue
+                for g in need[j]:
+                    score[g] = score.get(g, 0) + 1 + work(j)
+            for g in carried:
+                score.pop(g, None)
+            if score:
+                g = max(score, key=lambda x: (score[x], x in owner and owner[x] is not None
+                                              and x in unread[owner[x]], -x))
+            else:
+                pending = [ci for ci, u in enumerate(unread) if u and not any(owner.get(c) == ci for c in carried)]
+                if not pending:
+                    bus_words[b].append(-1)
+                    continue
+                ci = max(pending, key=lambda c: len(unread[c]))
+                g = min(unread[ci])
+            carried.append(g)
+            bus_words[b].append(g)
+            for j in free:
+                if j in slot_of or g not in need[j]:
+                    continue
+                cands = [k for k, t in left[j].items() if any(gg == g for gg, _ in t)]
+                k = min(cands, key=lambda k: (len(left[j][k]), k))
+                i = next(i for i, (gg, _) in enumerate(left[j][k]) if gg == g)
+                term = left[j][k].pop(i)
+                first = k not in started[j]
+                started[j].add(k)
+                last = not left[j][k]
+                if last:
+                    del left[j][k]
+                    due[j][s + EULER_DELAY] = k
+                slot_of[j] = Slot(1, row=k, terms=(term,), first=first, last=last, bus=b)
+        for b, g in enumerate(carried):
+            ci = owner.get(g)
+            if ci is not None and g in unread[ci] and not (steps[ci] and steps[ci][-1][0] == s):
+                unread[ci].discard(g)
+                steps[ci].append((s, b, g - chunks[ci].start))
+        for j in free:
+            if j in slot_of:
+                programs[j].append(slot_of[j])
+            elif empty[j] and empty[j][0] in left[j]:
+                k = empty[j].pop(0)
+                del left[j][k]
+                due[j][s + EULER_DELAY] = k
+                programs[j].append(Slot(1, row=k, first=True, last=True))
+            else:
+                programs[j].append(Slot(0))
+        s += 1
+    for b in range(buses):
+        bus_words[b] += [-1] * (s - len(bus_words[b]))
+    # trailing idle slots of a lane are not part of its program
+    for prog in programs:
+        while prog and prog[-1].kind == 0:
+            prog.pop()
+    return BusProgram(rows=rows, programs=programs, bus_words=bus_words, readout_steps=steps)
+
+
 def readout_chunks(n_total: int, readout: int) -> list:
     """Contiguous column chunks of the readout MACs of one output.
 
@@ -285,7 +453,7 @@ def readout_chunks(n_total: int, readout: int) -> list:
     return [range(s, min(s + size, n_total)) for s in range(0, n_total, size)]
 
 
-def cycles_per_tick(programs: list, chunks: list) -> int:
+def cycles_per_tick(programs: list, chunks: list, readout_length: int | None = None) -> int:
     """Clock cycles from one tick's start to the earliest next start.
 
     Parameters
@@ -294,11 +462,14 @@ def cycles_per_tick(programs: list, chunks: list) -> int:
         Lane programs (:func:`lane_programs`).
     chunks : list of range
         Readout chunks (:func:`readout_chunks`).
+    readout_length : int, optional
+        Slots of the readout (default: the longest chunk, one column per slot); a bus
+        schedule gives :attr:`BusProgram.readout_length`.
 
     Returns
     -------
     int
     """
     lanes = max(len(p) for p in programs) + LANE_TAIL
-    ro = max(len(c) for c in chunks) + READOUT_TAIL
+    ro = (max(len(c) for c in chunks) if readout_length is None else readout_length) + READOUT_TAIL
     return max(lanes, ro)
