@@ -58,6 +58,11 @@ class Ecp5Part:
         check(self.speed in (6, 7, 8), f"Ecp5Part speed = {self.speed!r} must be 6, 7 or 8")
 
     @property
+    def clock_site(self) -> str | None:
+        """The pin ``clk`` is locked to (:data:`CLOCK_SITES`; ``None``: nextpnr places it)."""
+        return CLOCK_SITES.get(self.package)
+
+    @property
     def name(self) -> str:
         """The Lattice part number."""
         size = self.device.split("-")[-1].upper().replace("K", "F")
@@ -65,6 +70,12 @@ class Ecp5Part:
             if "-" in self.device else "LFE5U"
         return f"{family}-{size}-{self.speed}{self.package}"
 
+
+#: a primary-clock input pin per package for ``clk`` (written to ``clk.lpf``): left to
+#: nextpnr, the unconstrained clock pin can land on a pad with no route to the global clock
+#: network ("Failed to route arc 0.0 of net 'clk$TRELLIS_IO_IN'", measured on a 2 x 4 design
+#: on the 25F). G2 is the ULX3S's 25 MHz input (CABGA381), P6 the Colorlight 5A-75B's (CABGA256).
+CLOCK_SITES = {"CABGA381": "G2", "CABGA256": "P6"}
 
 #: the part of the study and of ``desn export --synth``: LFE5U-45F (72 MULT18X18D, 44k LUT4)
 DEFAULT_PART = Ecp5Part("45k", "CABGA381", 6)
@@ -289,7 +300,8 @@ def synthesize(design: Design, part: Ecp5Part = DEFAULT_PART, *, out: str | os.P
     design : Design
         From :func:`~toolkit.hardware.hdl.build_design`.
     part : Ecp5Part, default LFE5U-45F-6CABGA381
-        The device.
+        The device; ``clk`` is locked to its :attr:`Ecp5Part.clock_site` where the package
+        has one (``clk.lpf``), every other port is left to nextpnr.
     out : path-like, optional
         Folder for the Verilog, netlist, logs and report (default a temporary folder
         under the current directory, ``synth_<schedule>``).
@@ -329,8 +341,13 @@ def synthesize(design: Design, part: Ecp5Part = DEFAULT_PART, *, out: str | os.P
     cells = netlist_cells(out / "desn_tick.json")
     tic = time.perf_counter()
     dev = "--" + part.device
+    lpf = []
+    if part.clock_site is not None:
+        (out / "clk.lpf").write_text(f'LOCATE COMP "clk" SITE "{part.clock_site}";\n'
+                                     f'IOBUF PORT "clk" IO_TYPE=LVCMOS33;\n')
+        lpf = ["--lpf", "clk.lpf"]
     run = subprocess.run(nextpnr + [dev, "--package", part.package, "--speed", str(part.speed),
-                                    "--json", "desn_tick.json", "--freq", f"{freq_mhz:g}",
+                                    "--json", "desn_tick.json", *lpf, "--freq", f"{freq_mhz:g}",
                                     "--seed", str(seed), "--router", router, "--report", "report.json",
                                     "--lpf-allow-unconstrained", "--timing-allow-fail"],
                          cwd=out, capture_output=True, text=True, timeout=timeout)
