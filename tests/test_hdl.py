@@ -96,6 +96,45 @@ def test_schedule_objects_and_bad_input():
         MacSchedule.shared(0)
     with pytest.raises(ConfigError, match="width = -1"):
         MacSchedule(width=-1)
+    assert MacSchedule.parse("shared-15x2-bus4") == MacSchedule.shared(15, readout=2, buses=4)
+    assert MacSchedule.parse("shared-3-bus1").label == "shared-3-bus1"
+    for bad in ("shared-4x2-bus0", "shared-4x2-bus", "shared-4-busx", "shared-4x2-bus2-bus2"):
+        with pytest.raises(ConfigError, match=bad) as err:
+            MacSchedule.parse(bad)
+        assert len(str(err.value).splitlines()) == 1
+    with pytest.raises(ConfigError, match="buses = 2 needs width = 1"):
+        MacSchedule(width=2, buses=2)
+
+
+def test_bus_schedule_does_every_product_and_readout_column_once():
+    ctrl = FixedPointController.from_layers(_layers(ReservoirSpec(N=30, k=3, c=24e-6)), delta=8e-6,
+                                            out_fmt=QFormat.fitting(4e-3, 32))
+    hw = _board(ctrl)
+    cross = build_design(ctrl, hw, MacSchedule.shared(15, readout=2))
+    d = build_design(ctrl, hw, MacSchedule.shared(15, readout=2, buses=4))
+    terms = d.rows_terms()
+    done = {r: [] for r in range(d.n_total)}
+    delays = set()
+    for rows, prog in zip(d.rows, d.programs):
+        last = {}
+        for s, slot in enumerate(prog):
+            if slot.kind == 1:
+                for g, w in slot.terms:  # the bus carries the slot's operand
+                    assert d.bus.bus_words[slot.bus][s] == g
+                    done[rows[slot.row]].append((g, w))
+                if slot.last:
+                    last[slot.row] = s
+            elif slot.kind == 2:  # the Euler product a fixed delay after the row's last term
+                delays.add(s - last.pop(slot.row))
+        assert not last
+    assert len(delays) == 1
+    assert all(sorted(done[r]) == sorted(terms[r]) for r in range(d.n_total))
+    for cols, steps in zip(d.chunks, d.bus.readout_steps):
+        assert sorted(c for _, _, c in steps) == list(range(len(cols)))
+        assert all(d.bus.bus_words[b][s] == cols.start + c for s, b, c in steps)
+        assert len({s for s, _, _ in steps}) == len(steps)  # one column per slot
+    # four buses cost at most a few cycles more than the crossbar (here: fewer, 48 against 50)
+    assert d.cycles_per_tick <= cross.cycles_per_tick + 6
 
 
 def test_cycles_per_tick_shrink_with_lanes_and_latency_zero_is_refused():
