@@ -31,7 +31,7 @@ from toolkit._errors import check
 from toolkit.hardware import ADC, DAC, FixedPointController, FixedPointESN, HardwareModel, QFormat
 from toolkit.hardware.hdl._maps import AdcMap, DacMap
 from toolkit.hardware.hdl._schedule import (BusProgram, MacSchedule, bus_programs, cycles_per_tick,
-                                            lane_programs, readout_chunks)
+                                            lane_programs, readout_chunks, ring_taps)
 
 if TYPE_CHECKING:
     from toolkit.hardware.hdl._rtl import DesnTick
@@ -66,8 +66,9 @@ class Design:
     clock : float
         The board's control-tick rate in Hz (the paper's 1 MHz).
     bus : BusProgram or None
-        The operand buses' words and the readout's steps (a bus schedule only; ``None``:
-        the lanes and the readout mux their operands from the state registers).
+        The operand rings, their buses' words and the readout's steps (a bus schedule
+        only; ``None``: the lanes and the readout mux their operands from the state
+        registers).
     """
 
     esn: FixedPointESN
@@ -217,7 +218,13 @@ def build_design(controller: FixedPointESN | FixedPointController, hardware: Har
     if schedule.buses is None:
         rows, programs = lane_programs(terms, lanes, width)
     else:
-        bus = bus_programs(terms, lanes, schedule.buses, chunks)
+        n_total = sum(esn.sizes)
+        io = list(range(n_total, n_total + 2 * esn.n_outputs))  # y, r
+        starts = np.cumsum([0] + list(esn.sizes))
+        rings = [list(range(int(a), int(b))) for a, b in zip(starts[:-1], starts[1:])] + [io]
+        B = schedule.buses
+        taps = ring_taps(rings, [B] * len(esn.sizes) + [-(-B // 2)])
+        bus = bus_programs(terms, lanes, chunks, rings, taps)
         rows, programs = bus.rows, bus.programs
     gains = np.broadcast_to(np.asarray(hardware.sensor_gain, float), (esn.n_outputs,))
     adc = tuple(_adc_map(hardware.adc, float(g), esn.state_fmt) for g in gains)

@@ -122,6 +122,9 @@ def _readme(design: Design, schedule: MacSchedule) -> str:
         f"MAC schedule `{schedule.label}`: {design.lanes} lane(s) x {design.width} product(s)/cycle, "
         f"{len(design.chunks)} readout MAC(s) per output; **{design.cycles_per_tick} clock cycles per "
         f"control tick** (control rate = f_clk / {design.cycles_per_tick}).",
+        ("Operands: each lane muxes the state/input words it reads (a crossbar)." if design.bus is None else
+         f"Operands: {len(design.bus.bus_words)} broadcast bus(es), each carrying one state/input word per "
+         f"cycle to every lane and readout MAC (a static schedule; no operand crossbar)."),
         "",
         "## Ports (clock `clk`, synchronous reset `rst`)",
         "",

@@ -263,28 +263,34 @@ class DesnTick(Elaboratable):
         busy_q = Signal(name="busy_q")
         m.d.sync += busy_q.eq(self.busy)
         a_bits = sf.word_bits + 1
-        # ------------------------------------------------------------- operand buses
-        # (a bus schedule) bus b carries operands[bus_words[b][s]] during cycle s + 2, the
-        # cycle in which the lanes' microcode word of slot s is registered
+        # ------------------------------------------------------------- operand rings
+        # (a bus schedule) loaded at the end of cycle 1 from [u, y, r], then rotated by one
+        # word per cycle: ring position p holds word (p + s) % L in cycle s + 2, the cycle in
+        # which the lanes' microcode word of slot s is registered; the buses are taps
         bus_regs = []
         if d.bus is not None:
-            op_arr = Array(operands)
-            for b, words in enumerate(d.bus.bus_words):
-                table = [max(0, w) for w in words] + [0] * (T + 1 - len(words))
-                sel = Signal(range(len(operands)), name=f"bus{b}_sel")
-                m.d.sync += sel.eq(Array([Const(w, sel.shape()) for w in table])[cyc])
-                breg = Signal(signed(sf.word_bits), name=f"bus{b}")
-                m.d.sync += breg.eq(op_arr[sel])
-                bus_regs.append(breg)
+            ld = Signal(name="ring_load")
+            m.d.sync += ld.eq(go)
+            for k, ring in enumerate(d.bus.rings):
+                regs = [Signal(signed(sf.word_bits), name=f"ring{k}_{i}", reset_less=True)
+                        for i in range(len(ring))]
+                with m.If(ld):
+                    m.d.sync += [r.eq(operands[g]) for r, g in zip(regs, ring)]
+                with m.Else():
+                    m.d.sync += [regs[i].eq(regs[(i + 1) % len(regs)]) for i in range(len(regs))]
+                for kk, p in d.bus.taps:
+                    if kk == k:
+                        bus_regs.append(regs[p])
         for li, (rows, prog) in enumerate(zip(d.rows, d.programs)):
             width = d.width
             if d.bus is None:
                 used = sorted({t[0] for s in prog for t in s.terms})
                 local = {g: i for i, g in enumerate(used)}
                 ops = Array([operands[g] for g in used]) if used else None
-            else:  # the microcode's select names a bus
-                used = list(range(len(bus_regs)))
-                ops = Array(bus_regs)
+            else:  # the microcode's select names one of the buses the lane reads
+                used = sorted({s.bus for s in prog if s.kind == 1 and s.terms}) or [0]
+                local = {g: i for i, g in enumerate(used)}
+                ops = Array([bus_regs[b] for b in used])
             rows_u = Array([self.u[r] for r in rows])
             init_words = [int(esn.b[self._layer(r)][self._index(r)]) << fs for r in rows]
             row_layer_a = [int(esn.a[self._layer(r)]) for r in rows]
@@ -306,7 +312,7 @@ class DesnTick(Elaboratable):
                     ws[0] = row_layer_a[s.row]
                 else:
                     for p, (g, w) in enumerate(s.terms):
-                        sels[p], ws[p] = (local[g] if d.bus is None else s.bus), w
+                        sels[p], ws[p] = local[g if d.bus is None else s.bus], w
                 word = s.kind | (s.row << 2) | ((int(s.first) | (int(s.last) << 1)) << (2 + rbits))
                 pos = 4 + rbits
                 for v in sels:
@@ -419,14 +425,15 @@ class DesnTick(Elaboratable):
         if d.bus is not None:  # per chunk: (valid, first, bus, column) of each slot, registered twice
             for ci, steps in enumerate(d.bus.readout_steps):
                 tab = [0] * (T + 1)
+                ro_used = sorted({b for _, b, _ in steps}) or [0]
                 cb = max(1, (len(d.chunks[ci]) - 1).bit_length())
-                bb = max(1, (len(bus_regs) - 1).bit_length())
+                bb = max(1, (len(ro_used) - 1).bit_length())
                 for i, (s_, b, c) in enumerate(steps):
-                    tab[s_] = 1 | (int(i == 0) << 1) | (b << 2) | (c << (2 + bb))
+                    tab[s_] = 1 | (int(i == 0) << 1) | (ro_used.index(b) << 2) | (c << (2 + bb))
                 r1 = Signal(2 + bb + cb, name=f"ro_{ci}_step1")
                 r2 = Signal(2 + bb + cb, name=f"ro_{ci}_step2")
                 m.d.sync += [r1.eq(Array([Const(w, r1.shape()) for w in tab])[cyc]), r2.eq(r1)]
-                ro_tabs.append((r2[0], r2[1], r2[2:2 + bb], r2[2 + bb:]))
+                ro_tabs.append((r2[0], r2[1], r2[2:2 + bb], r2[2 + bb:], [bus_regs[b] for b in ro_used]))
         for j in range(l):
             partials = []
             for ci, cols in enumerate(d.chunks):
@@ -443,7 +450,7 @@ class DesnTick(Elaboratable):
                     m.d.comb += in_range.eq(self.busy & (cyc >= 1) & (cyc <= len(cols)))
                     m.d.comb += rp.addr.eq(Mux(in_range, step, 0))
                 else:
-                    t_valid, t_first, t_bus, t_col = ro_tabs[ci]
+                    t_valid, t_first, t_bus, t_col, ro_buses = ro_tabs[ci]
                     m.d.comb += [in_range.eq(self.busy & t_valid), rp.addr.eq(t_col)]
                 m.d.comb += [wp.addr.eq(self.wout_addr - base), wp.data.eq(self.wout_data),
                              wp.en.eq(self.wout_we & (self.wout_addr >= base)
@@ -455,7 +462,7 @@ class DesnTick(Elaboratable):
                     ucol = Array([self.u[c] for c in cols])
                     m.d.sync += [U.eq(ucol[step]), v1.eq(in_range), first1.eq(in_range & (cyc == 1))]
                 else:
-                    m.d.sync += [U.eq(Array(bus_regs)[t_bus]), v1.eq(in_range), first1.eq(in_range & t_first)]
+                    m.d.sync += [U.eq(Array(ro_buses)[t_bus]), v1.eq(in_range), first1.eq(in_range & t_first)]
                 Pr = _product(m, rp.data, of.word_bits, U, sf.word_bits, f"ro{j}_{ci}")
                 v1m, f1m = Signal(name=f"ro{j}_{ci}_v1m"), Signal(name=f"ro{j}_{ci}_f1m")
                 m.d.sync += [v1m.eq(v1), f1m.eq(first1), v2.eq(v1m), first2.eq(f1m)]

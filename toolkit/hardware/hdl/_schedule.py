@@ -18,10 +18,12 @@ multiply-accumulate units do them:
     ``M`` lanes, neurons dealt round robin; ``readout`` readout MACs.
 
 ``MacSchedule.shared(M, buses=B)`` (``shared-MxR-busB``)
-    the same lanes, but with no operand crossbar: ``B`` operand buses each carry one
-    word of ``[u, y, r]`` per cycle to every lane (and to the readout MACs); a lane
-    multiplies the word of the bus its microcode names by its own weight, into a
-    per-row accumulator (:func:`bus_programs` schedules which words the buses carry).
+    the same lanes, but with no operand crossbar: each layer's states sit in a ring of
+    registers that rotates by one word per cycle, and ``B`` evenly spaced registers of
+    each ring are buses wired to the lanes and readout MACs (the input words ``y``, ``r``
+    form one more ring with ``ceil(B / 2)`` buses); a lane multiplies the word of the bus
+    its microcode names by its own weight, into a per-row accumulator
+    (:func:`bus_programs`).
 
 Every lane issues one slot per clock: a *term* (``width`` products of one row, summed
 exactly into the row's wide accumulator) or the *Euler* product of a row whose
@@ -304,8 +306,13 @@ class BusProgram:
         The neurons of each lane (round robin).
     programs : list of list of Slot
         Each lane's slots (a term slot has one term, read from bus ``Slot.bus``).
+    rings : list of list of int
+        The operand indices held by each rotating ring (one ring per layer: its states;
+        a last ring: ``y`` and ``r``), in ring order.
+    taps : list of (int, int)
+        ``(ring, position)`` of each bus: the bus is that register of the ring.
     bus_words : list of list of int
-        For each bus, the operand index it carries in each slot (``-1``: none).
+        For each bus, the operand index it carries in each slot.
     readout_steps : list of list of (int, int, int)
         For each readout chunk, ``(slot, bus, column - chunk start)`` of each of its
         columns, in slot order.
@@ -313,6 +320,8 @@ class BusProgram:
 
     rows: list
     programs: list
+    rings: list
+    taps: list
     bus_words: list
     readout_steps: list
 
@@ -323,17 +332,88 @@ class BusProgram:
         return 2 + max((st[-1][0] for st in self.readout_steps if st), default=0)
 
 
-def bus_programs(rows_terms: list, lanes: int, buses: int, chunks: list) -> BusProgram:
-    """A greedy static schedule of ``buses`` broadcast operand buses and the lanes.
+#: the orders a lane's greedy schedule may take its candidate products in (the shortest
+#: program wins): the word whose next pass is farthest first, or the row nearest to done first
+_RULES = (lambda gap, left, k: (gap, -left, -k),
+          lambda gap, left, k: (-left, gap, -k),
+          lambda gap, left, k: (gap, left, -k))
 
-    Each slot, every lane not busy with an Euler product may do one product of one of
-    its rows with the word on one bus. The buses are filled one by one with the operand
-    that the most (weighted by their remaining work) free lanes still need; each lane then
-    takes the row with the fewest products left that uses it (so rows finish, and their
-    Euler slots spread, early). A slot with no lane demand carries a column that a readout
-    chunk has not read yet; every readout chunk reads each of its columns once, from a
-    bus, one per slot. The products of a row are summed exactly, so their order does not
-    change the result.
+
+def _ring_lane(rows_terms: list, lane_rows: list, buses: int, word: Any, gap: Any, rule: Any) -> list:
+    """One lane's greedy program (:func:`bus_programs`) under one candidate order."""
+    left = {k: list(rows_terms[r]) for k, r in enumerate(lane_rows)}
+    started: set = set()
+    due: dict[int, int] = {}
+    prog: list[Slot] = []
+    s = 0
+    while left or due:
+        if s in due:
+            prog.append(Slot(2, row=due.pop(s)))
+            s += 1
+            continue
+        best = None
+        for bus in range(buses):
+            g = word(bus, s)
+            for k, terms in left.items():
+                for i, (gg, _) in enumerate(terms):
+                    if gg == g:
+                        key = rule(gap(g, s), len(terms), k)
+                        if best is None or key > best[0]:
+                            best = (key, bus, k, i)
+        if best is None:
+            empty = [k for k, t in left.items() if not t]
+            if empty:  # a row with no products: one zero term
+                k = empty[0]
+                del left[k]
+                due[s + EULER_DELAY] = k
+                prog.append(Slot(1, row=k, first=True, last=True))
+            else:
+                prog.append(Slot(0))
+            s += 1
+            continue
+        _, bus, k, i = best
+        term = left[k].pop(i)
+        first = k not in started
+        started.add(k)
+        last = not left[k]
+        if last:
+            del left[k]
+            due[s + EULER_DELAY] = k
+        prog.append(Slot(1, row=k, terms=(term,), first=first, last=last, bus=bus))
+        s += 1
+    return prog
+
+
+def ring_taps(rings: list, counts: list) -> list:
+    """``counts[k]`` evenly spaced ``(ring, position)`` taps of ring ``k`` (at most its length).
+
+    Parameters
+    ----------
+    rings : list of list of int
+        The operand indices of each ring.
+    counts : list of int
+        Taps per ring.
+
+    Returns
+    -------
+    list of (int, int)
+    """
+    return [(k, (b * len(ring)) // min(c, len(ring)))
+            for k, (ring, c) in enumerate(zip(rings, counts)) for b in range(min(c, len(ring)))]
+
+
+def bus_programs(rows_terms: list, lanes: int, chunks: list, rings: list, taps: list) -> BusProgram:
+    """The static schedule of lanes fed by rotating operand rings.
+
+    Each ring holds the operand words of one layer and rotates by one word per cycle;
+    ``buses`` registers of each ring, evenly spaced, are its buses, so bus ``(k, p)``
+    carries ``rings[k][(p + s) % len(rings[k])]`` in slot ``s`` and every word passes
+    every bus once per rotation. The word sequence is fixed, so each lane is scheduled
+    on its own: in each slot not taken by an Euler product it does one product of one of
+    its rows with a word on a bus, choosing the word whose next pass is farthest away
+    (then the row with the fewest products left); a readout chunk reads each of its
+    columns once, from whichever bus carries it first. The products of a row are summed
+    exactly, so their order does not change the result.
 
     Parameters
     ----------
@@ -341,98 +421,45 @@ def bus_programs(rows_terms: list, lanes: int, buses: int, chunks: list) -> BusP
         For each neuron, its nonzero ``(operand index, weight word)`` products.
     lanes : int
         Number of lanes.
-    buses : int
-        Number of operand buses.
     chunks : list of range
         The readout chunks (:func:`readout_chunks`), columns of ``u``.
+    rings : list of list of int
+        The operand indices of each ring.
+    taps : list of (int, int)
+        ``(ring, position)`` of each bus (:func:`ring_taps`).
 
     Returns
     -------
     BusProgram
     """
+
+    def word(bus: int, s: int) -> int:
+        k, p = taps[bus]
+        return rings[k][(p + s) % len(rings[k])]
+
+    def gap(g: int, s: int) -> int:  # slots until g is on a bus again after slot s
+        return min(((rings[k].index(g) - p - s - 1) % len(rings[k])) + 1
+                   for k, p in taps if g in rings[k])
+
     rows = [list(range(j, len(rows_terms), lanes)) for j in range(lanes)]
-    left = [{k: list(rows_terms[r]) for k, r in enumerate(lane_rows)} for lane_rows in rows]
-    started = [set() for _ in rows]
-    empty = [[k for k, r in enumerate(lane_rows) if not rows_terms[r]] for lane_rows in rows]
-    due: list[dict[int, int]] = [{} for _ in rows]
-    unread = [set(c) for c in chunks]
-    owner = {c: ci for ci, ch in enumerate(chunks) for c in ch}
-    programs: list[list[Slot]] = [[] for _ in rows]
-    bus_words: list[list[int]] = [[] for _ in range(buses)]
-    steps: list[list[tuple[int, int, int]]] = [[] for _ in chunks]
-
-    def work(j: int) -> int:
-        return sum(len(t) for t in left[j].values()) + len(left[j]) + len(due[j])
-
-    s = 0
-    while any(left) or any(due) or any(unread):
-        free = []
-        for j in range(lanes):
-            if s in due[j]:
-                programs[j].append(Slot(2, row=due[j].pop(s)))
-            else:
-                free.append(j)
-        need = {j: {g for t in left[j].values() for g, _ in t} for j in free}
-        slot_of: dict[int, Slot] = {}
-        carried: list[int] = []
-        for b in range(buses):
-            score: dict[int, int] = {}
-            for j in free:
-                if j in slot_of:
-                    continue
-                for g in need[j]:
-                    score[g] = score.get(g, 0) + 1 + work(j)
-            for g in carried:
-                score.pop(g, None)
-            if score:
-                g = max(score, key=lambda x: (score[x], x in owner and owner[x] is not None
-                                              and x in unread[owner[x]], -x))
-            else:
-                pending = [ci for ci, u in enumerate(unread) if u and not any(owner.get(c) == ci for c in carried)]
-                if not pending:
-                    bus_words[b].append(-1)
-                    continue
-                ci = max(pending, key=lambda c: len(unread[c]))
-                g = min(unread[ci])
-            carried.append(g)
-            bus_words[b].append(g)
-            for j in free:
-                if j in slot_of or g not in need[j]:
-                    continue
-                cands = [k for k, t in left[j].items() if any(gg == g for gg, _ in t)]
-                k = min(cands, key=lambda k: (len(left[j][k]), k))
-                i = next(i for i, (gg, _) in enumerate(left[j][k]) if gg == g)
-                term = left[j][k].pop(i)
-                first = k not in started[j]
-                started[j].add(k)
-                last = not left[j][k]
-                if last:
-                    del left[j][k]
-                    due[j][s + EULER_DELAY] = k
-                slot_of[j] = Slot(1, row=k, terms=(term,), first=first, last=last, bus=b)
-        for b, g in enumerate(carried):
-            ci = owner.get(g)
-            if ci is not None and g in unread[ci] and not (steps[ci] and steps[ci][-1][0] == s):
-                unread[ci].discard(g)
-                steps[ci].append((s, b, g - chunks[ci].start))
-        for j in free:
-            if j in slot_of:
-                programs[j].append(slot_of[j])
-            elif empty[j] and empty[j][0] in left[j]:
-                k = empty[j].pop(0)
-                del left[j][k]
-                due[j][s + EULER_DELAY] = k
-                programs[j].append(Slot(1, row=k, first=True, last=True))
-            else:
-                programs[j].append(Slot(0))
-        s += 1
-    for b in range(buses):
-        bus_words[b] += [-1] * (s - len(bus_words[b]))
-    # trailing idle slots of a lane are not part of its program
-    for prog in programs:
-        while prog and prog[-1].kind == 0:
-            prog.pop()
-    return BusProgram(rows=rows, programs=programs, bus_words=bus_words, readout_steps=steps)
+    programs = [min((_ring_lane(rows_terms, lane_rows, len(taps), word, gap, rule) for rule in _RULES), key=len)
+                for lane_rows in rows]
+    steps: list[list[tuple[int, int, int]]] = []
+    for ch in chunks:
+        unread, st, s = set(ch), [], 0
+        while unread:
+            for bus in range(len(taps)):
+                g = word(bus, s)
+                if g in unread:
+                    unread.discard(g)
+                    st.append((s, bus, g - ch.start))
+                    break
+            s += 1
+        steps.append(st)
+    length = max([len(p) for p in programs] + [st[-1][0] + 1 for st in steps if st])
+    bus_words = [[word(bus, s) for s in range(length)] for bus in range(len(taps))]
+    return BusProgram(rows=rows, programs=programs, rings=[list(r) for r in rings], taps=taps,
+                      bus_words=bus_words, readout_steps=steps)
 
 
 def readout_chunks(n_total: int, readout: int) -> list:
