@@ -44,7 +44,7 @@ from toolkit.hardware.hdl import DEFAULT_PART, Ecp5Part, MacSchedule, build_desi
 from toolkit.rc import Reservoir, ReservoirSpec
 
 SCHEDULES = ("shared-1", "shared-2", "shared-4x2", "shared-8x2", "shared-12x2", "shared-16x2",
-             "shared-24x4", "per-neuron", "parallel")
+             "shared-24x4", "shared-15x2-bus4", "per-neuron", "parallel")
 SIZES = (4, 8, 16, 30, 60, 100)
 WORDS = (16, 24, 32)
 

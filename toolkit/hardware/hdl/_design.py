@@ -31,7 +31,8 @@ from toolkit._errors import check
 from toolkit.hardware import ADC, DAC, FixedPointController, FixedPointESN, HardwareModel, QFormat
 from toolkit.hardware.hdl._maps import AdcMap, DacMap
 from toolkit.hardware.hdl._schedule import (BusProgram, MacSchedule, bus_programs, cycles_per_tick,
-                                            lane_programs, readout_chunks, ring_taps)
+                                            lane_programs, layer_rows, readout_chunks,
+                                            ring_taps)
 
 if TYPE_CHECKING:
     from toolkit.hardware.hdl._rtl import DesnTick
@@ -224,7 +225,7 @@ def build_design(controller: FixedPointESN | FixedPointController, hardware: Har
         rings = [list(range(int(a), int(b))) for a, b in zip(starts[:-1], starts[1:])] + [io]
         B = schedule.buses
         taps = ring_taps(rings, [B] * len(esn.sizes) + [-(-B // 2)])
-        bus = bus_programs(terms, lanes, chunks, rings, taps)
+        bus = bus_programs(terms, layer_rows(esn.sizes, lanes), chunks, rings, taps)
         rows, programs = bus.rows, bus.programs
     gains = np.broadcast_to(np.asarray(hardware.sensor_gain, float), (esn.n_outputs,))
     adc = tuple(_adc_map(hardware.adc, float(g), esn.state_fmt) for g in gains)

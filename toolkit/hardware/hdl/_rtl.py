@@ -22,7 +22,8 @@ limb products, ``t+3`` product, ``t+4`` accumulate; then the registered sum of t
 sums, round/fit to the output format, the registered product ``v * K`` of the DAC map, and
 ``+ C``, shift, clip into the pending code.
 
-Overflow events are registered one cycle, then counted; the ``overflows`` port adds the
+The datapath registers (operands, limb products, products, accumulators, the microcode word)
+have no reset: each is written before it is read in a tick. Overflow events are registered one cycle, then counted; the ``overflows`` port adds the
 registered events not yet counted, so it counts every event before the current cycle.
 """
 
@@ -99,7 +100,7 @@ def _product(m: Module, a: Any, a_bits: int, b: Any, b_bits: int, name: str) -> 
     for i, (x, sx) in enumerate(la):
         for j, (y, sy) in enumerate(lb):
             w = len(x) + len(y) + 1
-            r = Signal(signed(w), name=f"{name}_m{i}{j}")
+            r = Signal(signed(w), name=f"{name}_m{i}{j}", reset_less=True)
             m.d.sync += r.eq(x * y)
             parts[i, j] = (r, sx + sy)
     # the diagonal limbs occupy disjoint bit ranges: concatenated, not added
@@ -112,7 +113,7 @@ def _product(m: Module, a: Any, a_bits: int, b: Any, b_bits: int, name: str) -> 
     else:
         rest = list(parts.values())
     terms += [r << sh if sh else r for r, sh in rest]
-    prod = Signal(signed(a_bits + b_bits), name=f"{name}_P")
+    prod = Signal(signed(a_bits + b_bits), name=f"{name}_P", reset_less=True)
     m.d.sync += prod.eq(_tree(terms))
     return prod
 
@@ -328,7 +329,7 @@ class DesnTick(Elaboratable):
             m.submodules[f"lane{li}_ucode"] = ucode
             up = ucode.read_port()
             m.d.comb += up.addr.eq(cyc)
-            word_q = Signal(ucode_bits, name=f"l{li}_ucode_q")  # the block RAM's slow output registered
+            word_q = Signal(ucode_bits, name=f"l{li}_ucode_q", reset_less=True)  # the block RAM's slow output registered
             m.d.sync += word_q.eq(up.data)
             kind_d = Signal(2, name=f"l{li}_kind_d")
             m.d.comb += kind_d.eq(Mux(busy_q, word_q[0:2], 0))
@@ -338,9 +339,9 @@ class DesnTick(Elaboratable):
             base += width * sel_bits
             w_d = [word_q[base + p * wbits: base + (p + 1) * wbits].as_signed() for p in range(width)]
             # stage A: operands
-            diff = Signal(signed(a_bits), name=f"l{li}_diff")
-            A = [Signal(signed(a_bits), name=f"l{li}_A{p}") for p in range(width)]
-            B = [Signal(signed(wf.word_bits), name=f"l{li}_B{p}") for p in range(width)]
+            diff = Signal(signed(a_bits), name=f"l{li}_diff", reset_less=True)
+            A = [Signal(signed(a_bits), name=f"l{li}_A{p}", reset_less=True) for p in range(width)]
+            B = [Signal(signed(wf.word_bits), name=f"l{li}_B{p}", reset_less=True) for p in range(width)]
             rshape = unsigned(rbits)
             kind_a, row_a, fl_a = (Signal(2, name=f"l{li}_kind_a"), Signal(rshape, name=f"l{li}_row_a"),
                                    Signal(2, name=f"l{li}_fl_a"))
@@ -358,7 +359,7 @@ class DesnTick(Elaboratable):
             m.d.sync += [kind_m.eq(kind_a), row_m.eq(row_a), fl_m.eq(fl_a)]
             m.d.sync += [kind_p.eq(kind_m), row_p.eq(row_m), fl_p.eq(fl_m)]
             # accumulate / Euler write-back
-            acc = Signal(signed(acc_bits), name=f"l{li}_acc")
+            acc = Signal(signed(acc_bits), name=f"l{li}_acc", reset_less=True)
             last_c = Signal(name=f"l{li}_last_c")
             row_c = Signal(rshape, name=f"l{li}_row_c")
             psum = P[0]
@@ -370,7 +371,7 @@ class DesnTick(Elaboratable):
                 with m.If(kind_p == 1):
                     m.d.sync += acc.eq(Mux(fl_p[0], init, acc) + psum)
             else:  # the rows' products interleave: one accumulator per row, acc the last sum
-                accs = [Signal(signed(acc_bits), name=f"l{li}_acc{k}") for k in range(len(rows))]
+                accs = [Signal(signed(acc_bits), name=f"l{li}_acc{k}", reset_less=True) for k in range(len(rows))]
                 s_acc = Signal(signed(acc_bits), name=f"l{li}_sum")
                 m.d.comb += s_acc.eq(Mux(fl_p[0], init, Array(accs)[row_p]) + psum)
                 with m.If(kind_p == 1):
@@ -393,7 +394,7 @@ class DesnTick(Elaboratable):
             m.d.comb += pre_q.eq(_round_shift(acc, fw, sf.rounding))
             pre_w, pre_ovf = _fit(m, pre_q, sf, f"l{li}_pre")
             flags.append(pre_ovf & last_c)
-            pre = Signal(signed(sf.word_bits), name=f"l{li}_pre")
+            pre = Signal(signed(sf.word_bits), name=f"l{li}_pre", reset_less=True)
             val_e, row_e = Signal(name=f"l{li}_val_e"), Signal(rshape, name=f"l{li}_row_e")
             m.d.sync += [pre.eq(pre_w), val_e.eq(last_c), row_e.eq(row_c)]
             # tanh ROM address
@@ -455,7 +456,7 @@ class DesnTick(Elaboratable):
                 m.d.comb += [wp.addr.eq(self.wout_addr - base), wp.data.eq(self.wout_data),
                              wp.en.eq(self.wout_we & (self.wout_addr >= base)
                                       & (self.wout_addr < base + len(cols)))]
-                U = Signal(signed(sf.word_bits), name=f"ro{j}_{ci}_U")
+                U = Signal(signed(sf.word_bits), name=f"ro{j}_{ci}_U", reset_less=True)
                 v1, v2, first1, first2 = (Signal(name=f"ro{j}_{ci}_v1"), Signal(name=f"ro{j}_{ci}_v2"),
                                           Signal(name=f"ro{j}_{ci}_f1"), Signal(name=f"ro{j}_{ci}_f2"))
                 if d.bus is None:

@@ -21,9 +21,9 @@ multiply-accumulate units do them:
     the same lanes, but with no operand crossbar: each layer's states sit in a ring of
     registers that rotates by one word per cycle, and ``B`` evenly spaced registers of
     each ring are buses wired to the lanes and readout MACs (the input words ``y``, ``r``
-    form one more ring with ``ceil(B / 2)`` buses); a lane multiplies the word of the bus
-    its microcode names by its own weight, into a per-row accumulator
-    (:func:`bus_programs`).
+    form one more ring with ``ceil(B / 2)`` buses); the lanes are dealt to the layers
+    (:func:`layer_rows`), and a lane multiplies the word of the bus its microcode names
+    by its own weight, into a per-row accumulator (:func:`bus_programs`).
 
 Every lane issues one slot per clock: a *term* (``width`` products of one row, summed
 exactly into the row's wide accumulator) or the *Euler* product of a row whose
@@ -303,7 +303,7 @@ class BusProgram:
     Attributes
     ----------
     rows : list of list of int
-        The neurons of each lane (round robin).
+        The neurons of each lane (:func:`layer_rows`).
     programs : list of list of Slot
         Each lane's slots (a term slot has one term, read from bus ``Slot.bus``).
     rings : list of list of int
@@ -402,7 +402,43 @@ def ring_taps(rings: list, counts: list) -> list:
             for k, (ring, c) in enumerate(zip(rings, counts)) for b in range(min(c, len(ring)))]
 
 
-def bus_programs(rows_terms: list, lanes: int, chunks: list, rings: list, taps: list) -> BusProgram:
+def layer_rows(sizes: tuple, lanes: int) -> list:
+    """The neurons of each lane when lanes serve one layer each (a bus schedule).
+
+    The lanes are dealt to the layers in proportion to their sizes (largest remainder,
+    at least one each), and each layer's neurons round robin to its lanes; so a lane
+    reads only its own layer's ring (and the inputs'). With fewer lanes than layers,
+    all neurons go round robin to all lanes.
+
+    Parameters
+    ----------
+    sizes : tuple of int
+        Neurons per layer.
+    lanes : int
+        Number of lanes.
+
+    Returns
+    -------
+    list of list of int
+    """
+    n = sum(sizes)
+    if lanes < len(sizes):
+        return [list(range(j, n, lanes)) for j in range(lanes)]
+    share = [max(1, (lanes * k) // n) for k in sizes]
+    while sum(share) < lanes:  # the largest remainders get the lanes left
+        i = max(range(len(sizes)), key=lambda i: (lanes * sizes[i] / n - share[i], -i))
+        share[i] += 1
+    while sum(share) > lanes:
+        share[max(range(len(sizes)), key=lambda i: share[i])] -= 1
+    rows, start = [], 0
+    for k, nl in zip(sizes, share):
+        nl = min(nl, k)
+        rows += [list(range(start + j, start + k, nl)) for j in range(nl)]
+        start += k
+    return rows
+
+
+def bus_programs(rows_terms: list, rows: list, chunks: list, rings: list, taps: list) -> BusProgram:
     """The static schedule of lanes fed by rotating operand rings.
 
     Each ring holds the operand words of one layer and rotates by one word per cycle;
@@ -419,8 +455,8 @@ def bus_programs(rows_terms: list, lanes: int, chunks: list, rings: list, taps: 
     ----------
     rows_terms : list of list of (int, int)
         For each neuron, its nonzero ``(operand index, weight word)`` products.
-    lanes : int
-        Number of lanes.
+    rows : list of list of int
+        The neurons of each lane (:func:`layer_rows`).
     chunks : list of range
         The readout chunks (:func:`readout_chunks`), columns of ``u``.
     rings : list of list of int
@@ -441,7 +477,7 @@ def bus_programs(rows_terms: list, lanes: int, chunks: list, rings: list, taps: 
         return min(((rings[k].index(g) - p - s - 1) % len(rings[k])) + 1
                    for k, p in taps if g in rings[k])
 
-    rows = [list(range(j, len(rows_terms), lanes)) for j in range(lanes)]
+    rows = [list(r) for r in rows]
     programs = [min((_ring_lane(rows_terms, lane_rows, len(taps), word, gap, rule) for rule in _RULES), key=len)
                 for lane_rows in rows]
     steps: list[list[tuple[int, int, int]]] = []
