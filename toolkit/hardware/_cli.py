@@ -57,7 +57,8 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
     exp.add_argument("--synth", action="store_true", help="also synthesise, place and route for an "
                      "ECP5 (yosys, nextpnr) and print the resource table; logs in OUT/synth")
     exp.add_argument("--schedule", default="shared-15x2", help="MAC schedule of --hdl/--synth: "
-                     "parallel, per-neuron, shared-M or shared-MxR (shared-15x2)")
+                     "parallel, per-neuron, shared-M, shared-MxR or shared-MxR-busB (B operand buses "
+                     "per layer instead of the operand crossbar) (shared-15x2)")
     exp.add_argument("--part", default="45k", help="ECP5 device of --synth for nextpnr: 25k, 45k, "
                      "85k, um-45k, ... (45k: LFE5U-45F)")
     exp.add_argument("--package", default="CABGA381", help="ECP5 package of --synth (CABGA381)")

@@ -22,8 +22,15 @@ limb products, ``t+3`` product, ``t+4`` accumulate; then the registered sum of t
 sums, round/fit to the output format, the registered product ``v * K`` of the DAC map, and
 ``+ C``, shift, clip into the pending code.
 
-The datapath registers (operands, limb products, products, accumulators, the microcode word)
-have no reset: each is written before it is read in a tick. Overflow events are registered one cycle, then counted; the ``overflows`` port adds the
+With a bus schedule (``MacSchedule.buses``) the operands come from rotating rings of
+registers (one per layer, one of ``y`` and ``r``) loaded at cycle 1; their taps are the
+buses, the lane's operand select names one of its buses, and each row has its own
+accumulator (the rows' products interleave).
+
+The datapath registers (operands, limb products, products, accumulators, the microcode
+word) have no reset: each is written before it is read in a tick.
+
+Overflow events are registered one cycle, then counted; the ``overflows`` port adds the
 registered events not yet counted, so it counts every event before the current cycle.
 """
 
