@@ -336,7 +336,8 @@ class DesnTick(Elaboratable):
             m.submodules[f"lane{li}_ucode"] = ucode
             up = ucode.read_port()
             m.d.comb += up.addr.eq(cyc)
-            word_q = Signal(ucode_bits, name=f"l{li}_ucode_q", reset_less=True)  # the block RAM's slow output registered
+            # the block RAM's slow output registered
+            word_q = Signal(ucode_bits, name=f"l{li}_ucode_q", reset_less=True)
             m.d.sync += word_q.eq(up.data)
             kind_d = Signal(2, name=f"l{li}_kind_d")
             m.d.comb += kind_d.eq(Mux(busy_q, word_q[0:2], 0))
