@@ -378,15 +378,18 @@ class DesnTick(Elaboratable):
             if d.bus is None:  # a lane's rows follow each other: one accumulator
                 with m.If(kind_p == 1):
                     m.d.sync += acc.eq(Mux(fl_p[0], init, acc) + psum)
-            else:  # the rows' products interleave: one accumulator per row, acc the last sum
-                accs = [Signal(signed(acc_bits), name=f"l{li}_acc{k}", reset_less=True) for k in range(len(rows))]
+            else:  # the rows' products interleave: one accumulator per row in a small LUT RAM
+                # (asynchronous read, written at the clock edge), acc the last sum
+                acc_ram = Memory(shape=signed(acc_bits), depth=max(2, len(rows)), init=[],
+                                 attrs={"ram_style": "distributed"})
+                m.submodules[f"lane{li}_accs"] = acc_ram
+                ar = acc_ram.read_port(domain="comb")
+                aw = acc_ram.write_port()
                 s_acc = Signal(signed(acc_bits), name=f"l{li}_sum")
-                m.d.comb += s_acc.eq(Mux(fl_p[0], init, Array(accs)[row_p]) + psum)
+                m.d.comb += [ar.addr.eq(row_p), s_acc.eq(Mux(fl_p[0], init, ar.data) + psum),
+                             aw.addr.eq(row_p), aw.data.eq(s_acc), aw.en.eq(kind_p == 1)]
                 with m.If(kind_p == 1):
                     m.d.sync += acc.eq(s_acc)
-                    for k in range(len(rows)):
-                        with m.If(row_p == k):
-                            m.d.sync += accs[k].eq(s_acc)
             inc = Signal(signed(a_bits + wf.word_bits), name=f"l{li}_inc")
             m.d.comb += inc.eq(_round_shift(P[0], fw, sf.rounding))
             u_old_p = rows_u[row_p]
