@@ -271,8 +271,8 @@ def test_circuit_fpga_places_and_routes_above_one_megahertz(circuit_fpga, tmp_pa
     from toolkit.hardware.hdl import Ecp5Part, synthesize
 
     hw = circuit_fpga[0]
-    # the closest attempt so far (studies/fpga/README.md): operand buses, 70 of the 85F's 156
-    # DSPs, router1 (82 unrouted arcs at best when stopped); the crossbar stalls at ~36,000
+    # the routed point of studies/fpga/README.md: operand buses, 70 of the 85F's 156 DSPs,
+    # router1 (83.7 MHz, 47 cycles, ~19 min of nextpnr); router2 and the crossbar stall
     design = build_design(hw.controller, hw, MacSchedule.shared(15, readout=2, buses=4))
     rep = synthesize(design, Ecp5Part("85k"), out=tmp_path, router="router1")
     assert rep.mult18 <= rep.mult18_available and rep.lut4 <= rep.lut4_available
