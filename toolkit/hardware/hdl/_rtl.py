@@ -22,6 +22,14 @@ limb products, ``t+3`` product, ``t+4`` accumulate; then the registered sum of t
 sums, round/fit to the output format, the registered product ``v * K`` of the DAC map, and
 ``+ C``, shift, clip into the pending code.
 
+With a bus schedule (``MacSchedule.buses``) the operands come from rotating rings of
+registers (one per layer, one of ``y`` and ``r``) loaded at cycle 1; their taps are the
+buses, the lane's operand select names one of its buses, and each row has its own
+accumulator (the rows' products interleave).
+
+The datapath registers (operands, limb products, products, accumulators, the microcode
+word) have no reset: each is written before it is read in a tick.
+
 Overflow events are registered one cycle, then counted; the ``overflows`` port adds the
 registered events not yet counted, so it counts every event before the current cycle.
 """
@@ -99,7 +107,7 @@ def _product(m: Module, a: Any, a_bits: int, b: Any, b_bits: int, name: str) -> 
     for i, (x, sx) in enumerate(la):
         for j, (y, sy) in enumerate(lb):
             w = len(x) + len(y) + 1
-            r = Signal(signed(w), name=f"{name}_m{i}{j}")
+            r = Signal(signed(w), name=f"{name}_m{i}{j}", reset_less=True)
             m.d.sync += r.eq(x * y)
             parts[i, j] = (r, sx + sy)
     # the diagonal limbs occupy disjoint bit ranges: concatenated, not added
@@ -112,7 +120,7 @@ def _product(m: Module, a: Any, a_bits: int, b: Any, b_bits: int, name: str) -> 
     else:
         rest = list(parts.values())
     terms += [r << sh if sh else r for r, sh in rest]
-    prod = Signal(signed(a_bits + b_bits), name=f"{name}_P")
+    prod = Signal(signed(a_bits + b_bits), name=f"{name}_P", reset_less=True)
     m.d.sync += prod.eq(_tree(terms))
     return prod
 
@@ -263,11 +271,34 @@ class DesnTick(Elaboratable):
         busy_q = Signal(name="busy_q")
         m.d.sync += busy_q.eq(self.busy)
         a_bits = sf.word_bits + 1
+        # ------------------------------------------------------------- operand rings
+        # (a bus schedule) loaded at the end of cycle 1 from [u, y, r], then rotated by one
+        # word per cycle: ring position p holds word (p + s) % L in cycle s + 2, the cycle in
+        # which the lanes' microcode word of slot s is registered; the buses are taps
+        bus_regs = []
+        if d.bus is not None:
+            ld = Signal(name="ring_load")
+            m.d.sync += ld.eq(go)
+            for k, ring in enumerate(d.bus.rings):
+                regs = [Signal(signed(sf.word_bits), name=f"ring{k}_{i}", reset_less=True)
+                        for i in range(len(ring))]
+                with m.If(ld):
+                    m.d.sync += [r.eq(operands[g]) for r, g in zip(regs, ring)]
+                with m.Else():
+                    m.d.sync += [regs[i].eq(regs[(i + 1) % len(regs)]) for i in range(len(regs))]
+                for kk, p in d.bus.taps:
+                    if kk == k:
+                        bus_regs.append(regs[p])
         for li, (rows, prog) in enumerate(zip(d.rows, d.programs)):
             width = d.width
-            used = sorted({t[0] for s in prog for t in s.terms})
-            local = {g: i for i, g in enumerate(used)}
-            ops = Array([operands[g] for g in used]) if used else None
+            if d.bus is None:
+                used = sorted({t[0] for s in prog for t in s.terms})
+                local = {g: i for i, g in enumerate(used)}
+                ops = Array([operands[g] for g in used]) if used else None
+            else:  # the microcode's select names one of the buses the lane reads
+                used = sorted({s.bus for s in prog if s.kind == 1 and s.terms}) or [0]
+                local = {g: i for i, g in enumerate(used)}
+                ops = Array([bus_regs[b] for b in used])
             rows_u = Array([self.u[r] for r in rows])
             init_words = [int(esn.b[self._layer(r)][self._index(r)]) << fs for r in rows]
             row_layer_a = [int(esn.a[self._layer(r)]) for r in rows]
@@ -289,7 +320,7 @@ class DesnTick(Elaboratable):
                     ws[0] = row_layer_a[s.row]
                 else:
                     for p, (g, w) in enumerate(s.terms):
-                        sels[p], ws[p] = local[g], w
+                        sels[p], ws[p] = local[g if d.bus is None else s.bus], w
                 word = s.kind | (s.row << 2) | ((int(s.first) | (int(s.last) << 1)) << (2 + rbits))
                 pos = 4 + rbits
                 for v in sels:
@@ -305,7 +336,8 @@ class DesnTick(Elaboratable):
             m.submodules[f"lane{li}_ucode"] = ucode
             up = ucode.read_port()
             m.d.comb += up.addr.eq(cyc)
-            word_q = Signal(ucode_bits, name=f"l{li}_ucode_q")  # the block RAM's slow output registered
+            # the block RAM's slow output registered
+            word_q = Signal(ucode_bits, name=f"l{li}_ucode_q", reset_less=True)
             m.d.sync += word_q.eq(up.data)
             kind_d = Signal(2, name=f"l{li}_kind_d")
             m.d.comb += kind_d.eq(Mux(busy_q, word_q[0:2], 0))
@@ -315,9 +347,9 @@ class DesnTick(Elaboratable):
             base += width * sel_bits
             w_d = [word_q[base + p * wbits: base + (p + 1) * wbits].as_signed() for p in range(width)]
             # stage A: operands
-            diff = Signal(signed(a_bits), name=f"l{li}_diff")
-            A = [Signal(signed(a_bits), name=f"l{li}_A{p}") for p in range(width)]
-            B = [Signal(signed(wf.word_bits), name=f"l{li}_B{p}") for p in range(width)]
+            diff = Signal(signed(a_bits), name=f"l{li}_diff", reset_less=True)
+            A = [Signal(signed(a_bits), name=f"l{li}_A{p}", reset_less=True) for p in range(width)]
+            B = [Signal(signed(wf.word_bits), name=f"l{li}_B{p}", reset_less=True) for p in range(width)]
             rshape = unsigned(rbits)
             kind_a, row_a, fl_a = (Signal(2, name=f"l{li}_kind_a"), Signal(rshape, name=f"l{li}_row_a"),
                                    Signal(2, name=f"l{li}_fl_a"))
@@ -335,7 +367,7 @@ class DesnTick(Elaboratable):
             m.d.sync += [kind_m.eq(kind_a), row_m.eq(row_a), fl_m.eq(fl_a)]
             m.d.sync += [kind_p.eq(kind_m), row_p.eq(row_m), fl_p.eq(fl_m)]
             # accumulate / Euler write-back
-            acc = Signal(signed(acc_bits), name=f"l{li}_acc")
+            acc = Signal(signed(acc_bits), name=f"l{li}_acc", reset_less=True)
             last_c = Signal(name=f"l{li}_last_c")
             row_c = Signal(rshape, name=f"l{li}_row_c")
             psum = P[0]
@@ -343,8 +375,21 @@ class DesnTick(Elaboratable):
                 psum = psum + P[p]
             init = Array([Const(w, signed(acc_bits)) for w in init_words])[row_p]
             m.d.sync += [last_c.eq((kind_p == 1) & fl_p[1]), row_c.eq(row_p)]
-            with m.If(kind_p == 1):
-                m.d.sync += acc.eq(Mux(fl_p[0], init, acc) + psum)
+            if d.bus is None:  # a lane's rows follow each other: one accumulator
+                with m.If(kind_p == 1):
+                    m.d.sync += acc.eq(Mux(fl_p[0], init, acc) + psum)
+            else:  # the rows' products interleave: one accumulator per row in a small LUT RAM
+                # (asynchronous read, written at the clock edge), acc the last sum
+                acc_ram = Memory(shape=signed(acc_bits), depth=max(2, len(rows)), init=[],
+                                 attrs={"ram_style": "distributed"})
+                m.submodules[f"lane{li}_accs"] = acc_ram
+                ar = acc_ram.read_port(domain="comb")
+                aw = acc_ram.write_port()
+                s_acc = Signal(signed(acc_bits), name=f"l{li}_sum")
+                m.d.comb += [ar.addr.eq(row_p), s_acc.eq(Mux(fl_p[0], init, ar.data) + psum),
+                             aw.addr.eq(row_p), aw.data.eq(s_acc), aw.en.eq(kind_p == 1)]
+                with m.If(kind_p == 1):
+                    m.d.sync += acc.eq(s_acc)
             inc = Signal(signed(a_bits + wf.word_bits), name=f"l{li}_inc")
             m.d.comb += inc.eq(_round_shift(P[0], fw, sf.rounding))
             u_old_p = rows_u[row_p]
@@ -360,7 +405,7 @@ class DesnTick(Elaboratable):
             m.d.comb += pre_q.eq(_round_shift(acc, fw, sf.rounding))
             pre_w, pre_ovf = _fit(m, pre_q, sf, f"l{li}_pre")
             flags.append(pre_ovf & last_c)
-            pre = Signal(signed(sf.word_bits), name=f"l{li}_pre")
+            pre = Signal(signed(sf.word_bits), name=f"l{li}_pre", reset_less=True)
             val_e, row_e = Signal(name=f"l{li}_val_e"), Signal(rshape, name=f"l{li}_row_e")
             m.d.sync += [pre.eq(pre_w), val_e.eq(last_c), row_e.eq(row_c)]
             # tanh ROM address
@@ -387,7 +432,20 @@ class DesnTick(Elaboratable):
 
         # ------------------------------------------------------------- readout
         ro_bits = of.word_bits + sf.word_bits + max(1, math.ceil(math.log2(max(2, n)))) + 1
-        ro_max = max(len(c) for c in d.chunks)
+        ro_max = max(len(c) for c in d.chunks) if d.bus is None else d.bus.readout_length
+        ro_tabs = []
+        if d.bus is not None:  # per chunk: (valid, first, bus, column) of each slot, registered twice
+            for ci, steps in enumerate(d.bus.readout_steps):
+                tab = [0] * (T + 1)
+                ro_used = sorted({b for _, b, _ in steps}) or [0]
+                cb = max(1, (len(d.chunks[ci]) - 1).bit_length())
+                bb = max(1, (len(ro_used) - 1).bit_length())
+                for i, (s_, b, c) in enumerate(steps):
+                    tab[s_] = 1 | (int(i == 0) << 1) | (ro_used.index(b) << 2) | (c << (2 + bb))
+                r1 = Signal(2 + bb + cb, name=f"ro_{ci}_step1")
+                r2 = Signal(2 + bb + cb, name=f"ro_{ci}_step2")
+                m.d.sync += [r1.eq(Array([Const(w, r1.shape()) for w in tab])[cyc]), r2.eq(r1)]
+                ro_tabs.append((r2[0], r2[1], r2[2:2 + bb], r2[2 + bb:], [bus_regs[b] for b in ro_used]))
         for j in range(l):
             partials = []
             for ci, cols in enumerate(d.chunks):
@@ -397,19 +455,26 @@ class DesnTick(Elaboratable):
                 m.submodules[f"wout{j}_{ci}"] = ram
                 rp = ram.read_port()
                 wp = ram.write_port()
-                step = Signal(range(ro_max + 2), name=f"ro{j}_{ci}_step")
-                m.d.comb += step.eq(cyc - 1)
                 in_range = Signal(name=f"ro{j}_{ci}_in")
-                m.d.comb += in_range.eq(self.busy & (cyc >= 1) & (cyc <= len(cols)))
-                m.d.comb += rp.addr.eq(Mux(in_range, step, 0))
+                if d.bus is None:
+                    step = Signal(range(ro_max + 2), name=f"ro{j}_{ci}_step")
+                    m.d.comb += step.eq(cyc - 1)
+                    m.d.comb += in_range.eq(self.busy & (cyc >= 1) & (cyc <= len(cols)))
+                    m.d.comb += rp.addr.eq(Mux(in_range, step, 0))
+                else:
+                    t_valid, t_first, t_bus, t_col, ro_buses = ro_tabs[ci]
+                    m.d.comb += [in_range.eq(self.busy & t_valid), rp.addr.eq(t_col)]
                 m.d.comb += [wp.addr.eq(self.wout_addr - base), wp.data.eq(self.wout_data),
                              wp.en.eq(self.wout_we & (self.wout_addr >= base)
                                       & (self.wout_addr < base + len(cols)))]
-                ucol = Array([self.u[c] for c in cols])
-                U = Signal(signed(sf.word_bits), name=f"ro{j}_{ci}_U")
+                U = Signal(signed(sf.word_bits), name=f"ro{j}_{ci}_U", reset_less=True)
                 v1, v2, first1, first2 = (Signal(name=f"ro{j}_{ci}_v1"), Signal(name=f"ro{j}_{ci}_v2"),
                                           Signal(name=f"ro{j}_{ci}_f1"), Signal(name=f"ro{j}_{ci}_f2"))
-                m.d.sync += [U.eq(ucol[step]), v1.eq(in_range), first1.eq(in_range & (cyc == 1))]
+                if d.bus is None:
+                    ucol = Array([self.u[c] for c in cols])
+                    m.d.sync += [U.eq(ucol[step]), v1.eq(in_range), first1.eq(in_range & (cyc == 1))]
+                else:
+                    m.d.sync += [U.eq(Array(ro_buses)[t_bus]), v1.eq(in_range), first1.eq(in_range & t_first)]
                 Pr = _product(m, rp.data, of.word_bits, U, sf.word_bits, f"ro{j}_{ci}")
                 v1m, f1m = Signal(name=f"ro{j}_{ci}_v1m"), Signal(name=f"ro{j}_{ci}_f1m")
                 m.d.sync += [v1m.eq(v1), f1m.eq(first1), v2.eq(v1m), first2.eq(f1m)]
