@@ -62,6 +62,8 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
     exp.add_argument("--part", default="45k", help="ECP5 device of --synth for nextpnr: 25k, 45k, "
                      "85k, um-45k, ... (45k: LFE5U-45F)")
     exp.add_argument("--package", default="CABGA381", help="ECP5 package of --synth (CABGA381)")
+    exp.add_argument("--router", choices=("router2", "router1"), default="router2",
+                     help="nextpnr's router for --synth (router2; the 2 x 30 bus design routed with router1)")
     exp.add_argument("--lanes", type=int, default=None, metavar="L",
                      help="an NG-RC's --hdl: multiply-accumulate lanes (1); a deep ESN's tick takes --schedule")
     exp.set_defaults(func=cmd_export)
@@ -234,7 +236,7 @@ def _export_ngrc_cmd(ctrl: Any, args: argparse.Namespace, out: Path) -> None:
             print(f"wrote the NG-RC logic to {folder} ({design.cycles_per_eval} cycles per evaluation, "
                   f"{design.multiplies} products on {design.lanes} multiplier(s))")
         if args.synth:
-            report = synthesize(design, part, out=out / "synth")
+            report = synthesize(design, part, out=out / "synth", router=args.router)
             write_json(out / "synthesis.json", report.as_dict())
             print(f"synthesis, place and route ({out / 'synth'}):")
             print(report.table())

@@ -209,7 +209,7 @@ def export_hdl(esn: FixedPointESN, hardware: HardwareModel, out: str | os.PathLi
 
 def export_synth(esn: FixedPointESN, hardware: HardwareModel, out: str | os.PathLike[str], *,
                  schedule: MacSchedule | None = None, part: Ecp5Part | None = None,
-                 estimate: dict[str, Any] | None = None) -> SynthesisReport:
+                 estimate: dict[str, Any] | None = None, router: str = "router2") -> SynthesisReport:
     """Synthesise, place and route a design; write ``synthesis.json`` and the tool logs.
 
     Parameters
@@ -226,6 +226,8 @@ def export_synth(esn: FixedPointESN, hardware: HardwareModel, out: str | os.Path
         Default :data:`DEFAULT_PART` (LFE5U-45F).
     estimate : dict, optional
         The hand estimate (:func:`toolkit.hardware.resource_estimate`) to store beside it.
+    router : {"router2", "router1"}, default "router2"
+        nextpnr's router (the 2 x 30 bus design routed with router1).
 
     Returns
     -------
@@ -234,7 +236,7 @@ def export_synth(esn: FixedPointESN, hardware: HardwareModel, out: str | os.Path
     from toolkit.hardware.hdl._synth import DEFAULT_PART, synthesize
 
     design = build_design(esn, hardware, DEFAULT_SCHEDULE if schedule is None else schedule)
-    rep = synthesize(design, DEFAULT_PART if part is None else part, out=out)
+    rep = synthesize(design, DEFAULT_PART if part is None else part, out=out, router=router)
     data = {"synthesis": rep.as_dict(), "hand_estimate": estimate}
     (Path(out) / "synthesis.json").write_text(json.dumps(data, indent=2, default=float) + "\n")
     return rep
@@ -274,7 +276,7 @@ def cli_export(esn: FixedPointESN, args: argparse.Namespace, out: str | os.PathL
     if args.synth:
         est = resource_estimate(esn)
         rep = export_synth(esn, hardware, Path(out) / "synth", schedule=schedule, part=part,
-                           estimate=est)
+                           estimate=est, router=getattr(args, "router", None) or "router2")
         print(rep.table())
         print("routed beside the hand estimate:")
         print(rep.versus(est))
