@@ -14,6 +14,6 @@ setup(
     packages=find_packages(include=["toolkit", "toolkit.*"]) + ["toolkit.studies"],
     package_dir={"toolkit.studies": "studies"},
     package_data={"toolkit": ["py.typed", "templates/*.j2"],
-                  "toolkit.studies": [f"**/*.{ext}" for ext in ("toml", "py", "md", "json", "jsonl", "png", "txt", "gz")]},
+                  "toolkit.studies": [f"**/*.{ext}" for ext in ("toml", "py", "md", "json", "jsonl", "png", "txt", "gz", "csv")]},
     exclude_package_data={"toolkit.studies": ["**/__pycache__/*"]},
 )
