@@ -723,7 +723,10 @@ def _wait_for_trials(out: Path, n: int, process):
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_interrupted_sweep_exits_130_and_says_so_in_its_metadata(tmp_path, sig):
     command, env = _sweep_command(tmp_path, "--workers", "1")
-    process = subprocess.Popen(command, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # the sweep as a user's terminal starts it: a runner launched in the background (``&``
+    # without job control) hands SIGINT down ignored, and Python then keeps it ignored
+    process = subprocess.Popen(command, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                               preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         _wait_for_trials(tmp_path / "out", 2, process)
         meta = json.loads((tmp_path / "out" / "metadata.json").read_text())
