@@ -129,6 +129,7 @@ def test_desn_export_writes_an_ngrc_controllers_logic(circuit, tmp_path, capsys)
     # a bad part for --synth, and asking for a reservoir design from an NG-RC file, are one line
     assert main(["export", str(base), "--out", str(tmp_path / "exp2"), "--synth", "--part", "99k"]) == 2
     assert "Ecp5Part device = '99k'" in capsys.readouterr().err
+    assert not (tmp_path / "exp2" / "ngrc.h").exists()  # refused before any work
     assert main(["export", str(base), "--out", str(tmp_path / "exp3"), "--hdl", str(hdl), "--lanes", "0"]) == 2
     assert "--lanes 0: must be 1..16" in capsys.readouterr().err
     with pytest.raises(ConfigError, match="has no reservoir layers"):

@@ -209,6 +209,10 @@ def _export_ngrc_cmd(ctrl: Any, args: argparse.Namespace, out: Path) -> None:
         from toolkit.hardware.hdl import MAX_NGRC_LANES
 
         check(1 <= args.lanes <= MAX_NGRC_LANES, f"--lanes {args.lanes}: must be 1..{MAX_NGRC_LANES}")
+    if args.hdl or args.synth:  # the HDL options checked before any work
+        from toolkit.hardware.hdl import Ecp5Part
+
+        part = Ecp5Part(args.part, args.package)
     frac = args.word_bits - 8 if args.frac_bits is None else args.frac_bits
     check(isinstance(args.clock, (int, float)) and args.clock > 0, f"--clock {args.clock!r}: must be a rate > 0 Hz")
     fx = FixedPointNGRC.from_controller(ctrl, state_fmt=QFormat(args.word_bits, frac))
@@ -226,9 +230,8 @@ def _export_ngrc_cmd(ctrl: Any, args: argparse.Namespace, out: Path) -> None:
             print(f"  {key:42s} {value}")
         print(f"wrote {files['header']}, {files['manifest']}, {out / 'resources.json'}")
     if args.hdl or args.synth:
-        from toolkit.hardware.hdl import Ecp5Part, build_ngrc_design, synthesize, write_ngrc_hdl
+        from toolkit.hardware.hdl import build_ngrc_design, synthesize, write_ngrc_hdl
 
-        part = Ecp5Part(args.part, args.package)  # a bad part fails before any work
         hw = B.replace(clock=args.clock, sample_rate=args.clock).hardware_model(fx)
         design = build_ngrc_design(fx, hw, lanes=1 if args.lanes is None else args.lanes)
         if args.hdl:
