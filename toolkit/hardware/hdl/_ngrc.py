@@ -33,7 +33,6 @@ to the emulator's float conversion at every code.
 from __future__ import annotations
 
 import os
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, cast
@@ -390,19 +389,9 @@ class _Bench:
 
 
 def _run(design: NGRCDesign, loop: Any) -> float:
-    from amaranth.sim import Simulator  # type: ignore[import-untyped]
+    from toolkit.hardware.hdl._sim import AmaranthSimulator
 
-    dut = design.elaboratable()
-    sim = Simulator(dut)
-    sim.add_clock(1e-8)
-
-    async def testbench(ctx: Any) -> None:
-        await loop(_Bench(design, dut, ctx))
-
-    sim.add_testbench(testbench)
-    tic = time.perf_counter()
-    sim.run()
-    return time.perf_counter() - tic
+    return AmaranthSimulator().run(design, loop, bench=_Bench)
 
 
 def simulate_ngrc_rtl(design: NGRCDesign, adc_codes: ArrayLike, ref_words: ArrayLike) -> NGRCTrace:

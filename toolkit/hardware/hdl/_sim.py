@@ -123,24 +123,28 @@ class _CxxrtlBench:
 class AmaranthSimulator:
     """Amaranth's own (Python) simulator: no compiler needed, slow for large designs."""
 
-    def run(self, design: Design, loop: BenchLoop) -> float:
+    def run(self, design: Any, loop: BenchLoop, bench: Callable[..., Any] | None = None) -> float:
         """Run ``await loop(bench)`` on a fresh simulation; returns the wall seconds.
 
         Parameters
         ----------
-        design : Design
+        design : Design or NGRCDesign
             The logic.
         loop : async callable
-            Receives the bench (``tick``, ``dac_next``, ``read``).
+            Receives the bench (``tick``, ``dac_next``, ``read`` for a deep ESN's tick).
+        bench : callable, optional
+            ``bench(design, dut, ctx)`` builds the object ``loop`` receives (default the
+            deep ESN's tick bench).
         """
         from amaranth.sim import Simulator
 
+        make = _PysimBench if bench is None else bench
         dut = design.elaboratable(trace=True)
         sim = Simulator(dut)
         sim.add_clock(1e-8)
 
         async def testbench(ctx: Any) -> None:
-            await loop(_PysimBench(design, dut, ctx))
+            await loop(make(design, dut, ctx))
 
         sim.add_testbench(testbench)
         tic = time.perf_counter()
